@@ -1,0 +1,41 @@
+//! Loading meshes (OBJ with MTL textures, glTF 2.0 / GLB), colour and depth
+//! images (PNG, JPEG, 16-bit depth PNG), and NOCS-format instance masks and
+//! meta files.
+//!
+//! Every loader names the file in its error and never panics on malformed
+//! input.
+
+mod gltf_io;
+mod image_io;
+mod nocs;
+mod obj;
+
+pub use gltf_io::load_gltf;
+pub use image_io::{load_depth, load_rgb, save_rgb};
+pub use nocs::{NocsInstance, instance_masks, load_instance_ids, load_nocs_meta};
+pub use obj::load_obj;
+
+use std::path::Path;
+
+use crate::{CoreError, Mesh, Result};
+
+/// Loads a mesh, choosing the reader by extension (`.obj`, `.gltf`, `.glb`).
+///
+/// # Errors
+/// [`CoreError::MeshParse`] for an unknown extension or unparsable file,
+/// [`CoreError::InvalidMesh`] for invalid content.
+pub fn load_mesh(path: impl AsRef<Path>) -> Result<Mesh> {
+    let path = path.as_ref();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("obj") => load_obj(path),
+        Some("gltf" | "glb") => load_gltf(path),
+        _ => Err(CoreError::MeshParse {
+            path: path.to_path_buf(),
+            reason: "unknown mesh format: use a .obj, .gltf or .glb file".into(),
+        }),
+    }
+}

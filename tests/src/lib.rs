@@ -1,0 +1,67 @@
+//! Helpers shared by the integration tests of universal6d.
+//!
+//! The licensed sample data (NOCS frames, ShapeNet and Wild6D meshes) is never
+//! copied into this repository; tests read it from `../shared/data` next to
+//! the checkout, or from the folder named by `UNIVERSAL6D_DATA`.
+//! [`data_dir`] fails loudly when the folder is missing under CI (`CI` set)
+//! and returns `None`, after printing why, elsewhere.
+
+use std::path::PathBuf;
+
+/// Root of the sample data: `$UNIVERSAL6D_DATA`, else `../shared/data`
+/// relative to the workspace root.
+pub fn data_root() -> PathBuf {
+    match std::env::var_os("UNIVERSAL6D_DATA") {
+        Some(p) => PathBuf::from(p),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"),
+    }
+}
+
+/// The sample-data folder if present. Under CI a missing folder is a test
+/// failure (the panic names the path and the variable to set); elsewhere the
+/// caller skips, and the reason is printed.
+///
+/// # Panics
+/// When the folder is missing and the `CI` environment variable is set.
+#[allow(clippy::panic)]
+pub fn data_dir() -> Option<PathBuf> {
+    let root = data_root();
+    if root.join("README.md").is_file() {
+        return Some(root);
+    }
+    if std::env::var_os("CI").is_some() {
+        panic!(
+            "sample data folder {} is missing: CI needs ../shared/data beside the checkout \
+             (or UNIVERSAL6D_DATA pointing at it)",
+            root.display()
+        );
+    }
+    eprintln!(
+        "SKIPPED: sample data folder {} is missing (set UNIVERSAL6D_DATA)",
+        root.display()
+    );
+    None
+}
+
+/// Skips the current test (returns early) when the sample data is absent
+/// outside CI; evaluates to the data root otherwise.
+#[macro_export]
+macro_rules! require_data {
+    () => {
+        match $crate::data_dir() {
+            Some(d) => d,
+            None => return,
+        }
+    };
+}
+
+/// A fresh, empty scratch directory under the system temp dir, unique to
+/// `name` and this process.
+pub fn scratch_dir(name: &str) -> std::io::Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("universal6d-{}-{name}", std::process::id()));
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)?;
+    }
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
