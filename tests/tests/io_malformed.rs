@@ -1,5 +1,7 @@
 //! Malformed inputs produce the documented error variant, never a panic.
 
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test helpers may fail loudly
+
 use nalgebra::Point3;
 use universal6d_core::io::{
     load_depth, load_instance_ids, load_mesh, load_nocs_meta, load_rgb, save_rgb,

@@ -1,6 +1,8 @@
 //! Loading the sample files of ../shared/data: concrete values, checked
 //! against independent readings of the files (Python/PIL, line counts).
 
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test helpers may fail loudly
+
 use universal6d_core::io::{
     instance_masks, load_depth, load_instance_ids, load_mesh, load_nocs_meta, load_rgb,
 };
