@@ -55,7 +55,7 @@ pub use error::CoreError;
 pub use image::{DepthImage, Image, Mask, RgbImage, RgbdFrame};
 pub use mesh::Mesh;
 pub use pointcloud::PointCloud;
-pub use sim3::Sim3;
+pub use sim3::{Sim3, rotation_angle};
 
 /// Re-export of the linear-algebra crate used in public signatures.
 pub use nalgebra;

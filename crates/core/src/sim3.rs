@@ -149,12 +149,32 @@ impl Sim3 {
         Self::new(rotation, m.fixed_view::<3, 1>(0, 3).into_owned(), scale)
     }
 
-    /// Geodesic angle between two rotations, in degrees.
-    pub fn rotation_angle_deg(&self, other: &Sim3) -> f64 {
-        (self.rotation.inverse() * other.rotation)
-            .angle()
-            .to_degrees()
+    /// Geodesic angle between the rotations of two transforms, in radians,
+    /// accurate near 0 and near π (see [`rotation_angle`]).
+    pub fn rotation_angle_rad(&self, other: &Sim3) -> f64 {
+        rotation_angle(&(self.rotation.inverse() * other.rotation))
     }
+
+    /// Geodesic angle between the rotations of two transforms, in degrees.
+    pub fn rotation_angle_deg(&self, other: &Sim3) -> f64 {
+        self.rotation_angle_rad(other).to_degrees()
+    }
+}
+
+/// Angle of a rotation in `[0, π]`, as `atan2(|skew part| , (tr − 1) / 2)`:
+/// unlike `acos((tr − 1) / 2)` it neither returns NaN when rounding pushes the
+/// cosine past ±1 nor loses precision near 0.
+pub fn rotation_angle(r: &Rotation3<f64>) -> f64 {
+    let m = r.matrix();
+    let cos = ((m.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
+    let sin = 0.5
+        * Vector3::new(
+            m[(2, 1)] - m[(1, 2)],
+            m[(0, 2)] - m[(2, 0)],
+            m[(1, 0)] - m[(0, 1)],
+        )
+        .norm();
+    sin.atan2(cos)
 }
 
 impl std::ops::Mul for Sim3 {
@@ -229,6 +249,17 @@ mod tests {
         let mut aniso = Matrix4::identity();
         aniso[(0, 0)] = 2.0;
         assert!(Sim3::from_matrix(&aniso).is_err());
+    }
+
+    #[test]
+    fn rotation_angle_is_robust() {
+        for t in [0.0, 1e-9, 1e-4, 1.0, 3.0, std::f64::consts::PI - 1e-7, std::f64::consts::PI] {
+            let r = Rotation3::from_axis_angle(&Vector3::y_axis(), t);
+            assert!((rotation_angle(&r) - t).abs() < 1e-12, "{t}");
+        }
+        // A product that rounds the trace slightly above 3.
+        let r = Rotation3::from_matrix_unchecked(Matrix3::identity() * (1.0 + 1e-15));
+        assert_eq!(rotation_angle(&r), 0.0);
     }
 
     #[test]

@@ -1,0 +1,212 @@
+use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+use universal6d_core::Sim3;
+
+use crate::{Degeneracy, RegistrationError, Result};
+
+/// Relative tolerance below which a configuration counts as degenerate.
+const DEGENERATE_RTOL: f64 = 1e-10;
+
+/// Umeyama's closed-form least-squares fit (paper eq. 4), similarity or
+/// rigid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Umeyama {
+    /// Estimate the uniform scale (`true`, a similarity) or fix it to 1
+    /// (`false`, a rigid transform).
+    pub with_scale: bool,
+}
+
+impl Default for Umeyama {
+    fn default() -> Self {
+        Self { with_scale: true }
+    }
+}
+
+/// Weighted first and second moments of a correspondence set.
+pub(crate) struct Moments {
+    pub mu_src: Vector3<f64>,
+    pub mu_dst: Vector3<f64>,
+    /// Mean squared distance of the source points to their centroid.
+    pub var_src: f64,
+    /// Mean squared distance of the target points to their centroid.
+    pub var_dst: f64,
+    /// Cross-covariance `Σ w (dst - μ_dst)(src - μ_src)ᵀ / Σ w`.
+    pub cov: Matrix3<f64>,
+}
+
+/// Two-pass weighted moments of `n` correspondences given by `get(i)`.
+pub(crate) fn moments(
+    n: usize,
+    get: impl Fn(usize) -> (Point3<f64>, Point3<f64>, f64),
+) -> Result<Moments> {
+    if n < 3 {
+        return Err(RegistrationError::TooFewPoints { needed: 3, got: n });
+    }
+    let mut wsum = 0.0;
+    let mut ms = Vector3::zeros();
+    let mut md = Vector3::zeros();
+    for i in 0..n {
+        let (s, d, w) = get(i);
+        if !s.coords.iter().all(|v| v.is_finite()) {
+            return Err(RegistrationError::NonFinite { which: "src", index: i });
+        }
+        if !d.coords.iter().all(|v| v.is_finite()) {
+            return Err(RegistrationError::NonFinite { which: "dst", index: i });
+        }
+        if !w.is_finite() {
+            return Err(RegistrationError::NonFinite { which: "weights", index: i });
+        }
+        if w < 0.0 {
+            return Err(RegistrationError::InvalidWeights(format!("weights[{i}] = {w}")));
+        }
+        wsum += w;
+        ms += s.coords * w;
+        md += d.coords * w;
+    }
+    if wsum <= 0.0 {
+        return Err(RegistrationError::InvalidWeights("all weights are zero".into()));
+    }
+    let (mu_src, mu_dst) = (ms / wsum, md / wsum);
+    let (mut var_src, mut var_dst, mut cov) = (0.0, 0.0, Matrix3::zeros());
+    for i in 0..n {
+        let (s, d, w) = get(i);
+        let (xs, xd) = (s.coords - mu_src, d.coords - mu_dst);
+        var_src += w * xs.norm_squared();
+        var_dst += w * xd.norm_squared();
+        cov += xd * xs.transpose() * w;
+    }
+    Ok(Moments {
+        mu_src,
+        mu_dst,
+        var_src: var_src / wsum,
+        var_dst: var_dst / wsum,
+        cov: cov / wsum,
+    })
+}
+
+impl Moments {
+    /// Rejects coincident point sets; the scale of "coincident" is relative
+    /// to the coordinates' magnitude.
+    pub(crate) fn check_spread(&self) -> Result<()> {
+        let tiny = |var: f64, mu: &Vector3<f64>| {
+            let mag = 1.0 + mu.norm_squared();
+            var <= (DEGENERATE_RTOL * DEGENERATE_RTOL) * mag
+        };
+        if tiny(self.var_src, &self.mu_src) || tiny(self.var_dst, &self.mu_dst) {
+            return Err(RegistrationError::Degenerate(Degeneracy::CoincidentPoints));
+        }
+        Ok(())
+    }
+}
+
+/// Rotation `U diag(1, 1, d) Vᵀ` maximising `tr(Rᵀ Σ)`, with `d = sign(det U
+/// det V)` applied to the smallest singular value (the reflection case), and
+/// `tr(D S)` for the scale. Errors on rank < 2.
+pub(crate) fn procrustes(cov: &Matrix3<f64>) -> Result<(Rotation3<f64>, f64)> {
+    let svd = cov
+        .try_svd(true, true, 1e-15, 500)
+        .ok_or(RegistrationError::SvdFailed)?;
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return Err(RegistrationError::SvdFailed);
+    };
+    let sv = svd.singular_values;
+    // Order indices by singular value, descending (nalgebra does not promise an order).
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&a, &b| sv[b].total_cmp(&sv[a]));
+    let [i0, i1, i2] = idx;
+    if sv[i0] <= 0.0 || sv[i1] <= DEGENERATE_RTOL * sv[i0] {
+        return Err(RegistrationError::Degenerate(
+            if sv[i0] <= 0.0 { Degeneracy::CoincidentPoints } else { Degeneracy::CollinearPoints },
+        ));
+    }
+    let d = if u.determinant() * v_t.determinant() < 0.0 { -1.0 } else { 1.0 };
+    let mut s = Vector3::new(1.0, 1.0, 1.0);
+    s[i2] = d;
+    let r: Matrix3<f64> = u * Matrix3::from_diagonal(&s) * v_t;
+    let trace_ds = sv[i0] + sv[i1] + d * sv[i2];
+    Ok((Rotation3::from_matrix_unchecked(r), trace_ds))
+}
+
+impl Umeyama {
+    /// A similarity fit (the paper's eq. 4).
+    pub fn similarity() -> Self {
+        Self { with_scale: true }
+    }
+
+    /// A rigid fit (scale fixed to 1).
+    pub fn rigid() -> Self {
+        Self { with_scale: false }
+    }
+
+    /// Fits `dst ≈ s R src + t` minimising `Σ w_i |dst_i − (s R src_i + t)|²`.
+    ///
+    /// # Errors
+    /// [`RegistrationError::TooFewPoints`] below 3 points,
+    /// [`RegistrationError::LengthMismatch`], [`RegistrationError::NonFinite`],
+    /// [`RegistrationError::InvalidWeights`], and
+    /// [`RegistrationError::Degenerate`] for coincident or collinear points.
+    pub fn fit(
+        &self,
+        src: &[Point3<f64>],
+        dst: &[Point3<f64>],
+        weights: Option<&[f64]>,
+    ) -> Result<Sim3> {
+        if src.len() != dst.len() {
+            return Err(RegistrationError::LengthMismatch {
+                what: "src vs dst",
+                left: src.len(),
+                right: dst.len(),
+            });
+        }
+        if let Some(w) = weights
+            && w.len() != src.len()
+        {
+            return Err(RegistrationError::LengthMismatch {
+                what: "weights vs points",
+                left: w.len(),
+                right: src.len(),
+            });
+        }
+        self.fit_with(src.len(), |i| {
+            (
+                src[i],
+                dst[i],
+                weights.map_or(1.0, |w| w[i]),
+            )
+        })
+    }
+
+    /// Fit over correspondences given by index (no allocation; used by
+    /// RANSAC on samples and inlier sets).
+    pub(crate) fn fit_with(
+        &self,
+        n: usize,
+        get: impl Fn(usize) -> (Point3<f64>, Point3<f64>, f64),
+    ) -> Result<Sim3> {
+        let m = moments(n, get)?;
+        m.check_spread()?;
+        let (rotation, trace_ds) = procrustes(&m.cov)?;
+        let scale = if self.with_scale { trace_ds / m.var_src } else { 1.0 };
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(RegistrationError::Degenerate(Degeneracy::CoincidentPoints));
+        }
+        let translation = m.mu_dst - rotation * m.mu_src * scale;
+        Ok(Sim3 {
+            rotation,
+            translation,
+            scale,
+        })
+    }
+}
+
+/// Weighted least-squares similarity `dst ≈ s R src + t` (Umeyama 1991);
+/// `weights = None` weighs all correspondences equally.
+///
+/// # Errors
+/// See [`Umeyama::fit`].
+pub fn umeyama(
+    src: &[Point3<f64>],
+    dst: &[Point3<f64>],
+    weights: Option<&[f64]>,
+) -> Result<Sim3> {
+    Umeyama::similarity().fit(src, dst, weights)
+}
