@@ -253,7 +253,15 @@ mod tests {
 
     #[test]
     fn rotation_angle_is_robust() {
-        for t in [0.0, 1e-9, 1e-4, 1.0, 3.0, std::f64::consts::PI - 1e-7, std::f64::consts::PI] {
+        for t in [
+            0.0,
+            1e-9,
+            1e-4,
+            1.0,
+            3.0,
+            std::f64::consts::PI - 1e-7,
+            std::f64::consts::PI,
+        ] {
             let r = Rotation3::from_axis_angle(&Vector3::y_axis(), t);
             assert!((rotation_angle(&r) - t).abs() < 1e-12, "{t}");
         }

@@ -17,16 +17,22 @@ fn bench(c: &mut Criterion) {
             confidence: 1.0,
             ..RansacConfig::default()
         };
-        g.bench_with_input(BenchmarkId::from_parameter(m), &s.correspondences, |b, corr| {
-            b.iter(|| ransac_similarity(black_box(corr), &config).unwrap())
-        });
+        g.bench_with_input(
+            BenchmarkId::from_parameter(m),
+            &s.correspondences,
+            |b, corr| b.iter(|| ransac_similarity(black_box(corr), &config).unwrap()),
+        );
     }
     g.finish();
     let s = synthetic::scenario(2, 100, 0.0, 0.001);
     let src: Vec<_> = s.correspondences.iter().map(|c| c.src).collect();
     let dst: Vec<_> = s.correspondences.iter().map(|c| c.dst).collect();
-    c.bench_function("umeyama_3_points", |b| b.iter(|| umeyama(black_box(&src[..3]), black_box(&dst[..3]), None)));
-    c.bench_function("umeyama_100_points", |b| b.iter(|| umeyama(black_box(&src), black_box(&dst), None)));
+    c.bench_function("umeyama_3_points", |b| {
+        b.iter(|| umeyama(black_box(&src[..3]), black_box(&dst[..3]), None))
+    });
+    c.bench_function("umeyama_100_points", |b| {
+        b.iter(|| umeyama(black_box(&src), black_box(&dst), None))
+    });
 }
 
 criterion_group! {

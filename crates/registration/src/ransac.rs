@@ -26,6 +26,24 @@ pub trait Estimator {
     /// (a distance, not squared).
     fn residual(&self, model: &Self::Model, datum: &Self::Datum) -> f64;
 
+    /// Squared residuals of the block `data[start .. start + out.len()]`.
+    /// The driver scores hypotheses through this, block by block; override
+    /// it to hoist per-model work (a matrix product) out of the loop, skip
+    /// the square root, or read a packed copy of the data made once per run
+    /// (`start` indexes it). The default squares [`Estimator::residual`].
+    fn residuals_sq(
+        &self,
+        model: &Self::Model,
+        data: &[Self::Datum],
+        start: usize,
+        out: &mut [f64],
+    ) {
+        for (o, d) in out.iter_mut().zip(data.iter().skip(start)) {
+            let r = self.residual(model, d);
+            *o = r * r;
+        }
+    }
+
     /// Non-minimal least-squares refit on an inlier set (local optimisation
     /// and the final polish). Defaults to [`Estimator::fit`] on all of them.
     fn refit(&self, data: &[Self::Datum], inliers: &[usize]) -> Option<Self::Model> {
@@ -38,11 +56,16 @@ pub trait Estimator {
     }
 }
 
-/// Turns residuals into a score (higher is better) and an inlier set.
+/// Turns residuals into a score (higher is better).
+///
+/// A hypothesis' score is the sum of per-datum contributions; a datum is an
+/// inlier when its squared residual is below the squared threshold, and
+/// contributes a value in `(0, 1]`, outliers contribute 0. The bound of 1
+/// lets the driver stop scoring a hypothesis as soon as it cannot beat the
+/// best one.
 pub trait Consensus {
-    /// Scores one hypothesis: fills `inliers` (cleared first) with the
-    /// indices whose residual is below `threshold` and returns the score.
-    fn score(&self, residuals: &[f64], threshold: f64, inliers: &mut Vec<usize>) -> f64;
+    /// Contribution of an inlier with squared residual `r_sq < t_sq`.
+    fn contribution(&self, r_sq: f64, t_sq: f64) -> f64;
 }
 
 /// Classic RANSAC: the score is the number of inliers.
@@ -50,16 +73,8 @@ pub trait Consensus {
 pub struct InlierCount;
 
 impl Consensus for InlierCount {
-    fn score(&self, residuals: &[f64], threshold: f64, inliers: &mut Vec<usize>) -> f64 {
-        inliers.clear();
-        inliers.extend(
-            residuals
-                .iter()
-                .enumerate()
-                .filter(|(_, r)| **r < threshold)
-                .map(|(i, _)| i),
-        );
-        inliers.len() as f64
+    fn contribution(&self, _r_sq: f64, _t_sq: f64) -> f64 {
+        1.0
     }
 }
 
@@ -70,17 +85,8 @@ impl Consensus for InlierCount {
 pub struct Msac;
 
 impl Consensus for Msac {
-    fn score(&self, residuals: &[f64], threshold: f64, inliers: &mut Vec<usize>) -> f64 {
-        inliers.clear();
-        let t2 = threshold * threshold;
-        let mut score = 0.0;
-        for (i, &r) in residuals.iter().enumerate() {
-            if r < threshold {
-                inliers.push(i);
-                score += 1.0 - r * r / t2;
-            }
-        }
-        score
+    fn contribution(&self, r_sq: f64, t_sq: f64) -> f64 {
+        1.0 - r_sq / t_sq
     }
 }
 
@@ -149,6 +155,12 @@ pub struct RansacConfig {
     pub lo_iters: usize,
     /// Fewest inliers for a model to be returned.
     pub min_inliers: usize,
+    /// Reject a hypothesis before scoring it when one of its own sample
+    /// points is not an inlier of it. A similarity from 3 correspondences
+    /// is over-determined (7 degrees of freedom, 9 equations), so a sample
+    /// containing an outlier rarely fits itself; a clean sample with noise
+    /// well under the threshold always does. Saves most of the scoring work.
+    pub check_sample: bool,
     /// Seed of the default [`UniformSampler`].
     pub seed: u64,
 }
@@ -162,6 +174,7 @@ impl Default for RansacConfig {
             local_optimization: true,
             lo_iters: 4,
             min_inliers: 3,
+            check_sample: true,
             seed: 0,
         }
     }
@@ -169,7 +182,8 @@ impl Default for RansacConfig {
 
 impl RansacConfig {
     fn validate(&self) -> Result<()> {
-        let bad = |field, value: f64, hint| Err(RegistrationError::InvalidConfig { field, value, hint });
+        let bad =
+            |field, value: f64, hint| Err(RegistrationError::InvalidConfig { field, value, hint });
         if self.max_iters == 0 {
             return bad("max_iters", 0.0, "at least 1 hypothesis");
         }
@@ -180,7 +194,11 @@ impl RansacConfig {
             return bad("threshold", t, "a finite positive distance or fraction");
         }
         if !(self.confidence.is_finite() && self.confidence > 0.0) {
-            return bad("confidence", self.confidence, "in (0, 1]; 1 disables the early stop");
+            return bad(
+                "confidence",
+                self.confidence,
+                "in (0, 1]; 1 disables the early stop",
+            );
         }
         Ok(())
     }
@@ -216,27 +234,56 @@ fn needed_iterations(confidence: f64, w: f64, sample_size: usize) -> usize {
         return usize::MAX;
     }
     let k = (1.0 - confidence).ln() / (1.0 - p_good).ln();
-    if k.is_finite() { k.ceil().max(1.0) as usize } else { usize::MAX }
+    if k.is_finite() {
+        k.ceil().max(1.0) as usize
+    } else {
+        usize::MAX
+    }
 }
+
+/// Residuals are evaluated in blocks of this many data, after each of which
+/// the driver checks whether the hypothesis can still win.
+const BLOCK: usize = 64;
 
 struct Scorer<'a, E: Estimator, C> {
     est: &'a E,
     consensus: &'a C,
     data: &'a [E::Datum],
-    threshold: f64,
+    t_sq: f64,
     residuals: Vec<f64>,
 }
 
 impl<E: Estimator, C: Consensus> Scorer<'_, E, C> {
-    fn score(&mut self, model: &E::Model, inliers: &mut Vec<usize>) -> f64 {
-        for (r, d) in self.residuals.iter_mut().zip(self.data) {
-            *r = self.est.residual(model, d);
+    /// Scores `model`, filling `inliers`. Returns `None` as soon as the
+    /// score can no longer exceed `to_beat` (every datum adds at most 1).
+    fn score(&mut self, model: &E::Model, inliers: &mut Vec<usize>, to_beat: f64) -> Option<f64> {
+        inliers.clear();
+        let n = self.data.len();
+        let mut score = 0.0;
+        for (b, res) in self.residuals.chunks_mut(BLOCK).enumerate() {
+            self.est.residuals_sq(model, self.data, b * BLOCK, res);
+            for (k, &r) in res.iter().enumerate() {
+                if r < self.t_sq {
+                    inliers.push(b * BLOCK + k);
+                    score += self.consensus.contribution(r, self.t_sq);
+                }
+            }
+            let remaining = n.saturating_sub((b + 1) * BLOCK) as f64;
+            if score + remaining <= to_beat {
+                return None;
+            }
         }
-        self.consensus.score(&self.residuals, self.threshold, inliers)
+        Some(score)
     }
 
     /// Repeated refit on the inliers while the score improves.
-    fn polish(&mut self, model: &mut E::Model, score: &mut f64, inliers: &mut Vec<usize>, rounds: usize) {
+    fn polish(
+        &mut self,
+        model: &mut E::Model,
+        score: &mut f64,
+        inliers: &mut Vec<usize>,
+        rounds: usize,
+    ) {
         let mut cand_inliers = Vec::with_capacity(self.data.len());
         for _ in 0..rounds {
             if inliers.len() < E::SAMPLE_SIZE {
@@ -245,13 +292,13 @@ impl<E: Estimator, C: Consensus> Scorer<'_, E, C> {
             let Some(cand) = self.est.refit(self.data, inliers) else {
                 break;
             };
-            let s = self.score(&cand, &mut cand_inliers);
-            if s > *score {
-                *model = cand;
-                *score = s;
-                std::mem::swap(inliers, &mut cand_inliers);
-            } else {
-                break;
+            match self.score(&cand, &mut cand_inliers, *score) {
+                Some(s) => {
+                    *model = cand;
+                    *score = s;
+                    std::mem::swap(inliers, &mut cand_inliers);
+                }
+                None => break,
             }
         }
     }
@@ -301,7 +348,7 @@ where
         est: estimator,
         consensus,
         data,
-        threshold,
+        t_sq: threshold * threshold,
         residuals: vec![0.0; n],
     };
     let mut sample = vec![0usize; k];
@@ -315,9 +362,19 @@ where
         let Some(mut model) = estimator.fit(data, &sample) else {
             continue;
         };
-        let mut score = scorer.score(&model, &mut inliers);
+        if config.check_sample
+            && sample.iter().filter_map(|&i| data.get(i)).any(|d| {
+                estimator.residual(&model, d).partial_cmp(&threshold)
+                    != Some(std::cmp::Ordering::Less)
+            })
+        {
+            continue;
+        }
         let best_score = best.as_ref().map_or(f64::NEG_INFINITY, |b| b.1);
-        if score <= best_score || inliers.len() < config.min_inliers {
+        let Some(mut score) = scorer.score(&model, &mut inliers, best_score) else {
+            continue;
+        };
+        if inliers.len() < config.min_inliers {
             continue;
         }
         if config.local_optimization {
@@ -327,10 +384,25 @@ where
         best = Some((model, score, inliers.clone()));
     }
     let Some((mut model, mut score, mut inliers)) = best else {
-        return Ok(RansacResult { iterations, ..empty });
+        return Ok(RansacResult {
+            iterations,
+            ..empty
+        });
     };
     // Final weighted refit on all inliers (twice: the inlier set may grow).
     scorer.polish(&mut model, &mut score, &mut inliers, 2);
+    // Report inliers and score from the exact residuals, whatever
+    // approximation `residuals_sq` may use for speed.
+    let t_sq = threshold * threshold;
+    inliers.clear();
+    score = 0.0;
+    for (i, d) in data.iter().enumerate() {
+        let r = estimator.residual(&model, d);
+        if r * r < t_sq {
+            inliers.push(i);
+            score += consensus.contribution(r * r, t_sq);
+        }
+    }
     Ok(RansacResult {
         model: Some(model),
         inliers,
@@ -341,14 +413,18 @@ where
 }
 
 /// RANSAC + Umeyama on correspondences with the defaults of the coarse
-/// stage: [`SimilarityEstimator`], [`Msac`] consensus and a
+/// stage: a packed [`SimilarityEstimator`], [`Msac`] consensus and a
 /// [`UniformSampler`] seeded with `config.seed`.
 ///
 /// # Errors
 /// As [`ransac`].
-pub fn ransac_similarity(data: &[Correspondence], config: &RansacConfig) -> Result<RansacResult<Sim3>> {
+pub fn ransac_similarity(
+    data: &[Correspondence],
+    config: &RansacConfig,
+) -> Result<RansacResult<Sim3>> {
     let mut sampler = UniformSampler::new(config.seed);
-    ransac(&SimilarityEstimator::default(), &Msac, &mut sampler, data, config)
+    let estimator = SimilarityEstimator::packed(crate::Umeyama::similarity(), data);
+    ransac(&estimator, &Msac, &mut sampler, data, config)
 }
 
 #[cfg(test)]
@@ -376,22 +452,29 @@ mod tests {
     }
 
     #[test]
-    fn consensus_scores() {
-        let r = [0.0, 0.5, 1.0, 2.0];
-        let mut inl = Vec::new();
-        assert_eq!(InlierCount.score(&r, 1.0, &mut inl), 2.0);
-        assert_eq!(inl, vec![0, 1]);
-        assert!((Msac.score(&r, 1.0, &mut inl) - 1.75).abs() < 1e-12);
+    fn consensus_contributions() {
+        assert_eq!(InlierCount.contribution(0.9, 1.0), 1.0);
+        assert!((Msac.contribution(0.25, 1.0) - 0.75).abs() < 1e-15);
+        assert_eq!(Msac.contribution(0.0, 4.0), 1.0);
     }
 
     #[test]
     fn invalid_config_is_an_error() {
-        let c = RansacConfig { threshold: Threshold::Absolute(-1.0), ..RansacConfig::default() };
+        let c = RansacConfig {
+            threshold: Threshold::Absolute(-1.0),
+            ..RansacConfig::default()
+        };
         assert!(matches!(
             ransac_similarity(&[], &c),
-            Err(RegistrationError::InvalidConfig { field: "threshold", .. })
+            Err(RegistrationError::InvalidConfig {
+                field: "threshold",
+                ..
+            })
         ));
-        let c = RansacConfig { max_iters: 0, ..RansacConfig::default() };
+        let c = RansacConfig {
+            max_iters: 0,
+            ..RansacConfig::default()
+        };
         assert!(ransac_similarity(&[], &c).is_err());
         let r = ransac_similarity(&[], &RansacConfig::default()).unwrap();
         assert!(r.model.is_none());

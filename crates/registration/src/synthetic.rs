@@ -58,21 +58,41 @@ pub fn scenario(seed: u64, n: usize, outlier_ratio: f64, noise: f64) -> Scenario
         })
         .collect();
     let mut dst: Vec<Point3<f64>> = src.iter().map(|p| truth.apply(p)).collect();
-    let lo = dst.iter().fold(Point3::from(Vector3::repeat(f64::INFINITY)), |a, b| a.inf(b));
-    let hi = dst.iter().fold(Point3::from(Vector3::repeat(f64::NEG_INFINITY)), |a, b| a.sup(b));
+    let lo = dst
+        .iter()
+        .fold(Point3::from(Vector3::repeat(f64::INFINITY)), |a, b| {
+            a.inf(b)
+        });
+    let hi = dst
+        .iter()
+        .fold(Point3::from(Vector3::repeat(f64::NEG_INFINITY)), |a, b| {
+            a.sup(b)
+        });
     let extent = (hi - lo).norm();
     let outliers = ((outlier_ratio * n as f64).round() as usize).min(n);
     for (i, d) in dst.iter_mut().enumerate() {
         if i < outliers {
-            let pick = |rng: &mut ChaCha8Rng, a: f64, b: f64| if a < b { rng.random_range(a..b) } else { a };
-            *d = Point3::new(pick(&mut rng, lo.x, hi.x), pick(&mut rng, lo.y, hi.y), pick(&mut rng, lo.z, hi.z));
+            let pick = |rng: &mut ChaCha8Rng, a: f64, b: f64| {
+                if a < b { rng.random_range(a..b) } else { a }
+            };
+            *d = Point3::new(
+                pick(&mut rng, lo.x, hi.x),
+                pick(&mut rng, lo.y, hi.y),
+                pick(&mut rng, lo.z, hi.z),
+            );
         } else {
-            *d += Vector3::new(gaussian(&mut rng), gaussian(&mut rng), gaussian(&mut rng)) * noise * extent;
+            *d += Vector3::new(gaussian(&mut rng), gaussian(&mut rng), gaussian(&mut rng))
+                * noise
+                * extent;
         }
     }
     Scenario {
         truth,
-        correspondences: src.into_iter().zip(dst).map(|(s, d)| Correspondence::new(s, d, 1.0)).collect(),
+        correspondences: src
+            .into_iter()
+            .zip(dst)
+            .map(|(s, d)| Correspondence::new(s, d, 1.0))
+            .collect(),
         outliers,
         extent,
     }

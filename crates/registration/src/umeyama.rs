@@ -47,23 +47,36 @@ pub(crate) fn moments(
     for i in 0..n {
         let (s, d, w) = get(i);
         if !s.coords.iter().all(|v| v.is_finite()) {
-            return Err(RegistrationError::NonFinite { which: "src", index: i });
+            return Err(RegistrationError::NonFinite {
+                which: "src",
+                index: i,
+            });
         }
         if !d.coords.iter().all(|v| v.is_finite()) {
-            return Err(RegistrationError::NonFinite { which: "dst", index: i });
+            return Err(RegistrationError::NonFinite {
+                which: "dst",
+                index: i,
+            });
         }
         if !w.is_finite() {
-            return Err(RegistrationError::NonFinite { which: "weights", index: i });
+            return Err(RegistrationError::NonFinite {
+                which: "weights",
+                index: i,
+            });
         }
         if w < 0.0 {
-            return Err(RegistrationError::InvalidWeights(format!("weights[{i}] = {w}")));
+            return Err(RegistrationError::InvalidWeights(format!(
+                "weights[{i}] = {w}"
+            )));
         }
         wsum += w;
         ms += s.coords * w;
         md += d.coords * w;
     }
     if wsum <= 0.0 {
-        return Err(RegistrationError::InvalidWeights("all weights are zero".into()));
+        return Err(RegistrationError::InvalidWeights(
+            "all weights are zero".into(),
+        ));
     }
     let (mu_src, mu_dst) = (ms / wsum, md / wsum);
     let (mut var_src, mut var_dst, mut cov) = (0.0, 0.0, Matrix3::zeros());
@@ -114,11 +127,17 @@ pub(crate) fn procrustes(cov: &Matrix3<f64>) -> Result<(Rotation3<f64>, f64)> {
     idx.sort_by(|&a, &b| sv[b].total_cmp(&sv[a]));
     let [i0, i1, i2] = idx;
     if sv[i0] <= 0.0 || sv[i1] <= DEGENERATE_RTOL * sv[i0] {
-        return Err(RegistrationError::Degenerate(
-            if sv[i0] <= 0.0 { Degeneracy::CoincidentPoints } else { Degeneracy::CollinearPoints },
-        ));
+        return Err(RegistrationError::Degenerate(if sv[i0] <= 0.0 {
+            Degeneracy::CoincidentPoints
+        } else {
+            Degeneracy::CollinearPoints
+        }));
     }
-    let d = if u.determinant() * v_t.determinant() < 0.0 { -1.0 } else { 1.0 };
+    let d = if u.determinant() * v_t.determinant() < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
     let mut s = Vector3::new(1.0, 1.0, 1.0);
     s[i2] = d;
     let r: Matrix3<f64> = u * Matrix3::from_diagonal(&s) * v_t;
@@ -167,11 +186,7 @@ impl Umeyama {
             });
         }
         self.fit_with(src.len(), |i| {
-            (
-                src[i],
-                dst[i],
-                weights.map_or(1.0, |w| w[i]),
-            )
+            (src[i], dst[i], weights.map_or(1.0, |w| w[i]))
         })
     }
 
@@ -185,7 +200,11 @@ impl Umeyama {
         let m = moments(n, get)?;
         m.check_spread()?;
         let (rotation, trace_ds) = procrustes(&m.cov)?;
-        let scale = if self.with_scale { trace_ds / m.var_src } else { 1.0 };
+        let scale = if self.with_scale {
+            trace_ds / m.var_src
+        } else {
+            1.0
+        };
         if !(scale.is_finite() && scale > 0.0) {
             return Err(RegistrationError::Degenerate(Degeneracy::CoincidentPoints));
         }
@@ -203,10 +222,123 @@ impl Umeyama {
 ///
 /// # Errors
 /// See [`Umeyama::fit`].
-pub fn umeyama(
-    src: &[Point3<f64>],
-    dst: &[Point3<f64>],
-    weights: Option<&[f64]>,
-) -> Result<Sim3> {
+pub fn umeyama(src: &[Point3<f64>], dst: &[Point3<f64>], weights: Option<&[f64]>) -> Result<Sim3> {
     Umeyama::similarity().fit(src, dst, weights)
+}
+
+/// Umeyama's solution for exactly three correspondences, without an SVD.
+///
+/// Three centred points span a plane, so the cross-covariance has rank 2
+/// and the optimum of eq. 4 is the best orthogonal map between the two
+/// triangles' planes: a 2D Procrustes problem (rotation or in-plane
+/// reflection, whichever fits better; the reflection becomes a proper 3D
+/// rotation by flipping the normal), solved in closed form with `atan2`.
+/// This is the same optimum the SVD route finds (`tr(DS) = d1 + d2`), at
+/// a fraction of the cost; RANSAC calls it once per hypothesis.
+pub(crate) fn umeyama3(
+    src: [Point3<f64>; 3],
+    dst: [Point3<f64>; 3],
+    with_scale: bool,
+) -> Option<Sim3> {
+    let third = 1.0 / 3.0;
+    let mu_s = (src[0].coords + src[1].coords + src[2].coords) * third;
+    let mu_d = (dst[0].coords + dst[1].coords + dst[2].coords) * third;
+    let frame = |p: &[Point3<f64>; 3]| -> Option<Matrix3<f64>> {
+        let e1 = p[1] - p[0];
+        let n = e1.cross(&(p[2] - p[0]));
+        let scale = e1.norm_squared().max((p[2] - p[0]).norm_squared());
+        // Collinear (or coincident) when the triangle's area is negligible.
+        let area_sq = n.norm_squared();
+        if area_sq.is_nan() || area_sq <= (DEGENERATE_RTOL * scale) * (DEGENERATE_RTOL * scale) {
+            return None;
+        }
+        let e1 = e1.normalize();
+        let e3 = n.normalize();
+        Some(Matrix3::from_columns(&[e1, e3.cross(&e1), e3]))
+    };
+    let bs = frame(&src)?;
+    let bd = frame(&dst)?;
+    let (mut m11, mut m12, mut m21, mut m22, mut var_s) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for k in 0..3 {
+        let xs = src[k].coords - mu_s;
+        let yd = dst[k].coords - mu_d;
+        let (ax, ay) = (xs.dot(&bs.column(0)), xs.dot(&bs.column(1)));
+        let (bx, by) = (yd.dot(&bd.column(0)), yd.dot(&bd.column(1)));
+        m11 += bx * ax;
+        m12 += bx * ay;
+        m21 += by * ax;
+        m22 += by * ay;
+        var_s += xs.norm_squared();
+    }
+    let (rc, rs) = (m11 + m22, m21 - m12);
+    let (fc, fs) = (m11 - m22, m12 + m21);
+    let value_rot = (rc * rc + rs * rs).sqrt();
+    let value_ref = (fc * fc + fs * fs).sqrt();
+    let q = if value_rot >= value_ref {
+        let (c, s) = (rc / value_rot, rs / value_rot);
+        Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+    } else {
+        let (c, s) = (fc / value_ref, fs / value_ref);
+        Matrix3::new(c, s, 0.0, s, -c, 0.0, 0.0, 0.0, -1.0)
+    };
+    let value = value_rot.max(value_ref);
+    if !(value > 0.0 && var_s > 0.0) {
+        return None;
+    }
+    let r = bd * q * bs.transpose();
+    let rotation = Rotation3::from_matrix_unchecked(r);
+    let scale = if with_scale { value / var_s } else { 1.0 };
+    if !scale.is_finite() {
+        return None;
+    }
+    Some(Sim3 {
+        rotation,
+        translation: mu_d - rotation * mu_s * scale,
+        scale,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn arb_p() -> impl Strategy<Value = Point3<f64>> {
+        prop::array::uniform3(-1.0..1.0f64).prop_map(Point3::from)
+    }
+
+    proptest! {
+        #[test]
+        fn three_point_solver_equals_svd_umeyama(s in prop::array::uniform3(arb_p()),
+                                                  d in prop::array::uniform3(arb_p()),
+                                                  with_scale in any::<bool>()) {
+            // Arbitrary (noisy, unrelated) triangles: both must find the same optimum.
+            let tri_ok = |p: &[Point3<f64>; 3]| (p[1] - p[0]).cross(&(p[2] - p[0])).norm() > 1e-2;
+            prop_assume!(tri_ok(&s) && tri_ok(&d));
+            let fast = umeyama3(s, d, with_scale).unwrap();
+            let svd = Umeyama { with_scale }.fit(&s, &d, None).unwrap();
+            prop_assert!((fast.rotation.matrix() - svd.rotation.matrix()).norm() < 1e-8,
+                "{} vs {}", fast.rotation.matrix(), svd.rotation.matrix());
+            prop_assert!((fast.scale - svd.scale).abs() < 1e-8 * svd.scale);
+            prop_assert!((fast.translation - svd.translation).norm() < 1e-8);
+            prop_assert!((fast.rotation.matrix().determinant() - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn three_point_solver_rejects_collinear() {
+        let line = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 1.0, 1.0),
+            Point3::new(2.0, 2.0, 2.0),
+        ];
+        let tri = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+        ];
+        assert!(umeyama3(line, tri, true).is_none());
+        assert!(umeyama3(tri, line, true).is_none());
+        assert!(umeyama3([tri[0]; 3], tri, true).is_none());
+    }
 }

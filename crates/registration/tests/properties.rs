@@ -12,32 +12,45 @@ use universal6d_registration::*;
 fn arb_rotation() -> impl Strategy<Value = Rotation3<f64>> {
     // Any axis; angles over the whole range, with extra weight near 180 deg
     // where naive axis-angle and quaternion code breaks.
-    let angle = prop_oneof![0.0..std::f64::consts::PI, (std::f64::consts::PI - 1e-4)..=std::f64::consts::PI];
+    let angle = prop_oneof![
+        0.0..std::f64::consts::PI,
+        (std::f64::consts::PI - 1e-4)..=std::f64::consts::PI
+    ];
     (prop::array::uniform3(-1.0..1.0f64), angle).prop_filter_map("axis", |(a, t)| {
         Unit::try_new(Vector3::from(a), 1e-3).map(|axis| Rotation3::from_axis_angle(&axis, t))
     })
 }
 
 fn arb_sim3() -> impl Strategy<Value = Sim3> {
-    (arb_rotation(), prop::array::uniform3(-3.0..3.0f64), 0.05..5.0f64)
+    (
+        arb_rotation(),
+        prop::array::uniform3(-3.0..3.0f64),
+        0.05..5.0f64,
+    )
         .prop_map(|(r, t, s)| Sim3::new(r, Vector3::from(t), s).unwrap())
 }
 
 /// Points whose covariance is well conditioned (smallest eigenvalue at least
 /// 1e-3 of the largest), so the problem is not degenerate.
 fn arb_points(min: usize, max: usize) -> impl Strategy<Value = Vec<Point3<f64>>> {
-    prop::collection::vec(prop::array::uniform3(-1.0..1.0f64).prop_map(Point3::from), min..max)
-        .prop_filter("well conditioned", |pts| {
-            let n = pts.len() as f64;
-            let mu: Vector3<f64> = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n;
-            let c: Matrix3<f64> =
-                pts.iter().map(|p| (p.coords - mu) * (p.coords - mu).transpose()).sum::<Matrix3<f64>>() / n;
-            let e = c.symmetric_eigenvalues();
-            // Planar is fine for a similarity, collinear is not.
-            let mut v = [e[0], e[1], e[2]];
-            v.sort_by(f64::total_cmp);
-            v[1] > 1e-3 * v[2]
-        })
+    prop::collection::vec(
+        prop::array::uniform3(-1.0..1.0f64).prop_map(Point3::from),
+        min..max,
+    )
+    .prop_filter("well conditioned", |pts| {
+        let n = pts.len() as f64;
+        let mu: Vector3<f64> = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n;
+        let c: Matrix3<f64> = pts
+            .iter()
+            .map(|p| (p.coords - mu) * (p.coords - mu).transpose())
+            .sum::<Matrix3<f64>>()
+            / n;
+        let e = c.symmetric_eigenvalues();
+        // Planar is fine for a similarity, collinear is not.
+        let mut v = [e[0], e[1], e[2]];
+        v.sort_by(f64::total_cmp);
+        v[1] > 1e-3 * v[2]
+    })
 }
 
 fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
@@ -170,15 +183,37 @@ proptest! {
 #[test]
 fn too_few_and_mismatched_inputs() {
     let p = vec![Point3::origin(); 2];
-    assert_eq!(umeyama(&p, &p, None).unwrap_err(), RegistrationError::TooFewPoints { needed: 3, got: 2 });
+    assert_eq!(
+        umeyama(&p, &p, None).unwrap_err(),
+        RegistrationError::TooFewPoints { needed: 3, got: 2 }
+    );
     let q = vec![Point3::origin(); 3];
-    assert!(matches!(umeyama(&p, &q, None), Err(RegistrationError::LengthMismatch { .. })));
-    let pts = vec![Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0)];
-    assert!(matches!(umeyama(&pts, &pts, Some(&[1.0, -1.0, 1.0])), Err(RegistrationError::InvalidWeights(_))));
-    assert!(matches!(umeyama(&pts, &pts, Some(&[0.0; 3])), Err(RegistrationError::InvalidWeights(_))));
+    assert!(matches!(
+        umeyama(&p, &q, None),
+        Err(RegistrationError::LengthMismatch { .. })
+    ));
+    let pts = vec![
+        Point3::new(0.0, 0.0, 0.0),
+        Point3::new(1.0, 0.0, 0.0),
+        Point3::new(0.0, 1.0, 0.0),
+    ];
+    assert!(matches!(
+        umeyama(&pts, &pts, Some(&[1.0, -1.0, 1.0])),
+        Err(RegistrationError::InvalidWeights(_))
+    ));
+    assert!(matches!(
+        umeyama(&pts, &pts, Some(&[0.0; 3])),
+        Err(RegistrationError::InvalidWeights(_))
+    ));
     let mut bad = pts.clone();
     bad[1].y = f64::NAN;
-    assert_eq!(umeyama(&bad, &pts, None).unwrap_err(), RegistrationError::NonFinite { which: "src", index: 1 });
+    assert_eq!(
+        umeyama(&bad, &pts, None).unwrap_err(),
+        RegistrationError::NonFinite {
+            which: "src",
+            index: 1
+        }
+    );
 }
 
 fn scenario(seed: u64, n: usize, outlier_ratio: f64) -> (Sim3, Vec<Correspondence>) {
@@ -189,14 +224,19 @@ fn scenario(seed: u64, n: usize, outlier_ratio: f64) -> (Sim3, Vec<Correspondenc
 
 #[test]
 fn robust_to_80_percent_outliers() {
-    let config = RansacConfig { threshold: Threshold::Relative(0.01), ..RansacConfig::default() };
+    let config = RansacConfig {
+        threshold: Threshold::Relative(0.01),
+        ..RansacConfig::default()
+    };
     let seeds = 200;
     let mut ok = 0;
     for seed in 0..seeds {
         let (truth, corr) = scenario(seed, 200, 0.8);
         let extent = {
             let pts: Vec<_> = corr.iter().skip(160).map(|c| c.dst).collect();
-            universal6d_core::Aabb::from_points(&pts).unwrap().diagonal()
+            universal6d_core::Aabb::from_points(&pts)
+                .unwrap()
+                .diagonal()
         };
         let r = ransac_similarity(&corr, &RansacConfig { seed, ..config }).unwrap();
         if let Some(m) = r.model {
@@ -213,13 +253,19 @@ fn robust_to_80_percent_outliers() {
 #[test]
 fn deterministic_given_seed_on_any_thread() {
     let (_, corr) = scenario(42, 300, 0.5);
-    let config = RansacConfig { seed: 9, confidence: 1.0, ..RansacConfig::default() };
+    let config = RansacConfig {
+        seed: 9,
+        confidence: 1.0,
+        ..RansacConfig::default()
+    };
     let a = ransac_similarity(&corr, &config).unwrap();
     let b = ransac_similarity(&corr, &config).unwrap();
     assert_eq!(a, b);
     assert_eq!(a.iterations, 1000);
     let from_threads: Vec<_> = std::thread::scope(|s| {
-        let hs: Vec<_> = (0..4).map(|_| s.spawn(|| ransac_similarity(&corr, &config).unwrap())).collect();
+        let hs: Vec<_> = (0..4)
+            .map(|_| s.spawn(|| ransac_similarity(&corr, &config).unwrap()))
+            .collect();
         hs.into_iter().map(|h| h.join().unwrap()).collect()
     });
     assert!(from_threads.iter().all(|r| *r == a));
@@ -234,15 +280,69 @@ fn final_refit_uses_weights() {
     // Two clusters of inliers consistent with slightly different transforms:
     // heavier weights pull the refit towards their transform.
     let (truth, mut corr) = scenario(3, 100, 0.0);
-    let shifted = Sim3 { translation: truth.translation + Vector3::new(0.0005, 0.0, 0.0), ..truth };
+    let shifted = Sim3 {
+        translation: truth.translation + Vector3::new(0.0005, 0.0, 0.0),
+        ..truth
+    };
     for c in corr.iter_mut().take(50) {
         c.dst = shifted.apply(&c.src);
         c.weight = 10.0;
     }
-    let r = ransac_similarity(&corr, &RansacConfig { threshold: Threshold::Relative(0.05), ..RansacConfig::default() }).unwrap();
+    let r = ransac_similarity(
+        &corr,
+        &RansacConfig {
+            threshold: Threshold::Relative(0.05),
+            ..RansacConfig::default()
+        },
+    )
+    .unwrap();
     let m = r.model.unwrap();
     let d_heavy = (m.translation - shifted.translation).norm();
     let d_light = (m.translation - truth.translation).norm();
     assert!(d_heavy < d_light, "heavy {d_heavy:e} light {d_light:e}");
     assert_eq!(r.inliers.len(), 100);
+}
+
+#[test]
+fn packed_scoring_matches_exact_scoring() {
+    for seed in 0..20 {
+        let (_, corr) = scenario(seed, 300, 0.5);
+        let config = RansacConfig {
+            seed,
+            threshold: Threshold::Relative(0.01),
+            ..RansacConfig::default()
+        };
+        let fast = ransac_similarity(&corr, &config).unwrap();
+        let exact = ransac(
+            &SimilarityEstimator::new(Umeyama::similarity()),
+            &Msac,
+            &mut UniformSampler::new(seed),
+            &corr,
+            &config,
+        )
+        .unwrap();
+        assert_eq!(fast.inliers, exact.inliers, "seed {seed}");
+        let (a, b) = (fast.model.unwrap(), exact.model.unwrap());
+        assert!(a.rotation_angle_deg(&b) < 1e-6 && (a.translation - b.translation).norm() < 1e-9);
+        // A packed estimator used on other data falls back to exact scoring.
+        let other: Vec<_> = corr.iter().rev().copied().collect();
+        let stale = SimilarityEstimator::packed(Umeyama::similarity(), &corr);
+        let r = ransac(
+            &stale,
+            &Msac,
+            &mut UniformSampler::new(seed),
+            &other,
+            &config,
+        )
+        .unwrap();
+        let e = ransac(
+            &SimilarityEstimator::default(),
+            &Msac,
+            &mut UniformSampler::new(seed),
+            &other,
+            &config,
+        )
+        .unwrap();
+        assert_eq!(r, e);
+    }
 }

@@ -17,7 +17,10 @@ use std::time::Instant;
 use universal6d_registration::{RansacConfig, Threshold, ransac_similarity, synthetic};
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
     let out = std::path::PathBuf::from(args.first().map_or("target/peers", String::as_str));
     let seeds: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(20);
     std::fs::create_dir_all(&out).expect("create output dir");
@@ -35,7 +38,12 @@ fn main() {
                 .collect();
             writeln!(f, "{} {:.17e} {:.17e}", head.join(" "), s.extent, threshold).unwrap();
             for c in &s.correspondences {
-                writeln!(f, "{:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", c.src.x, c.src.y, c.src.z, c.dst.x, c.dst.y, c.dst.z).unwrap();
+                writeln!(
+                    f,
+                    "{:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
+                    c.src.x, c.src.y, c.src.z, c.dst.x, c.dst.y, c.dst.z
+                )
+                .unwrap();
             }
             let config = RansacConfig {
                 threshold: Threshold::Absolute(threshold),
@@ -62,7 +70,13 @@ fn main() {
                 ),
                 None => (f64::NAN, f64::NAN, f64::NAN),
             };
-            writeln!(tsv, "{m}\t{seed}\t{:.4}\t{rot:.5}\t{tr:.6}\t{sc:.6}\t{}", times[7], r.inliers.len()).unwrap();
+            writeln!(
+                tsv,
+                "{m}\t{seed}\t{:.4}\t{rot:.5}\t{tr:.6}\t{sc:.6}\t{}",
+                times[7],
+                r.inliers.len()
+            )
+            .unwrap();
         }
     }
     println!("wrote {}", out.display());
