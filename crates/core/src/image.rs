@@ -18,6 +18,17 @@ pub type DepthImage = Image<f32>;
 /// Binary object mask: `true` on the object.
 pub type Mask = Image<bool>;
 
+impl<T> Default for Image<T> {
+    /// The empty (0x0) image.
+    fn default() -> Self {
+        Self {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        }
+    }
+}
+
 impl<T: Clone> Image<T> {
     /// An image filled with `value`.
     pub fn filled(width: u32, height: u32, value: T) -> Self {

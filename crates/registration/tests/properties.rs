@@ -247,6 +247,7 @@ fn robust_to_80_percent_outliers() {
             }
         }
     }
+    eprintln!("80 % outliers: recovered {ok} of {seeds} seeds");
     assert!(ok * 100 >= seeds * 99, "recovered {ok} of {seeds}");
 }
 

@@ -1,0 +1,75 @@
+//! Criterion benchmarks of the CPU rasterizer (640x480, 20k triangles) and
+//! the soft silhouette (128x128 crop, a 1.4k-triangle mesh).
+
+#![allow(missing_docs, clippy::unwrap_used)]
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Point3, Rotation3, Vector3};
+use std::hint::black_box;
+use universal6d_core::{Intrinsics, Sim3};
+use universal6d_render::testmesh::uv_sphere;
+use universal6d_render::{CpuRasterizer, Renderer, SoftSilhouette, SoftSilhouetteParams};
+
+fn bench(c: &mut Criterion) {
+    let mesh = uv_sphere(0.5, 101, 100);
+    assert_eq!(mesh.triangle_count(), 20_000);
+    let k = Intrinsics::real275();
+    // Diameter 0.3 m at 0.7 m: about 250 px across, 40 % of the image height.
+    let pose = Sim3::new(
+        Rotation3::new(Vector3::new(0.3, 0.5, 0.1)),
+        Vector3::new(0.02, -0.01, 0.7),
+        0.3,
+    )
+    .unwrap();
+    let r = CpuRasterizer::default();
+    c.bench_function("cpu_rasterize_640x480_20k_tris", |b| {
+        b.iter(|| r.rasterize(black_box(&mesh), &pose, &k).unwrap())
+    });
+    c.bench_function("cpu_render_640x480_20k_tris", |b| {
+        b.iter(|| r.render(black_box(&mesh), &pose, &k).unwrap())
+    });
+    let mut out = r.render(&mesh, &pose, &k).unwrap();
+    c.bench_function("cpu_render_into_640x480_20k_tris", |b| {
+        b.iter(|| {
+            r.render_into(black_box(&mesh), &pose, &k, &mut out)
+                .unwrap()
+        })
+    });
+
+    let small = uv_sphere(0.5, 25, 30); // 1,440 triangles, like a Wild6D template
+    let kc = Intrinsics::new(320.0, 320.0, 64.0, 64.0, 128, 128).unwrap();
+    let pc = Sim3::new(
+        Rotation3::new(Vector3::new(0.3, 0.5, 0.1)),
+        Vector3::new(0.0, 0.0, 1.0),
+        0.3,
+    )
+    .unwrap();
+    let verts: Vec<[f64; 2]> = small
+        .positions
+        .iter()
+        .map(|p| {
+            let (u, v) = kc
+                .project(&pc.apply(&Point3::from(p.coords.cast::<f64>())))
+                .unwrap();
+            [u, v]
+        })
+        .collect();
+    let params = SoftSilhouetteParams::default();
+    c.bench_function("soft_silhouette_128x128_1440_tris", |b| {
+        b.iter(|| {
+            SoftSilhouette::new(black_box(&verts), &small.triangles, 128, 128, params).unwrap()
+        })
+    });
+    let s = SoftSilhouette::new(&verts, &small.triangles, 128, 128, params).unwrap();
+    let g = vec![1.0; 128 * 128];
+    c.bench_function("soft_silhouette_backward_128x128", |b| {
+        b.iter(|| s.backward(&verts, &small.triangles, black_box(&g)).unwrap())
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
+    targets = bench
+}
+criterion_main!(benches);
