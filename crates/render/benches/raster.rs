@@ -28,6 +28,16 @@ fn bench(c: &mut Criterion) {
     c.bench_function("cpu_render_640x480_20k_tris", |b| {
         b.iter(|| r.render(black_box(&mesh), &pose, &k).unwrap())
     });
+    #[cfg(feature = "wgpu")]
+    match universal6d_render::WgpuRenderer::new() {
+        Ok(gpu) => {
+            println!("wgpu adapter: {}", gpu.adapter_name());
+            c.bench_function("wgpu_render_640x480_20k_tris", |b| {
+                b.iter(|| gpu.render(black_box(&mesh), &pose, &k).unwrap())
+            });
+        }
+        Err(e) => println!("wgpu benchmark skipped: {e}"),
+    }
     let mut out = r.render(&mesh, &pose, &k).unwrap();
     c.bench_function("cpu_render_into_640x480_20k_tris", |b| {
         b.iter(|| {

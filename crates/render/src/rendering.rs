@@ -102,30 +102,43 @@ pub fn sample_texture(tex: &RgbImage, uv: [f32; 2]) -> [f32; 3] {
     })
 }
 
-/// Albedo of the surface at barycentrics `b` of triangle `tri`.
+/// Albedo of the surface at barycentrics `b` of triangle `tri`: vertex
+/// colour (white when absent) times the texture where the triangle is
+/// textured; [`Shading::default_albedo`] when it has neither.
 pub(crate) fn albedo(mesh: &Mesh, tri: [u32; 3], b: [f32; 3], shading: &Shading) -> [f32; 3] {
     let idx = tri.map(|i| i as usize);
-    let mut base = shading.default_albedo;
-    if let Some(colors) = &mesh.colors
-        && let (Some(c0), Some(c1), Some(c2)) =
-            (colors.get(idx[0]), colors.get(idx[1]), colors.get(idx[2]))
-    {
-        base = std::array::from_fn(|k| b[0] * c0[k] + b[1] * c1[k] + b[2] * c2[k]);
+    let colour = mesh
+        .colors
+        .as_ref()
+        .and_then(|colors| match idx.map(|i| colors.get(i)) {
+            [Some(c0), Some(c1), Some(c2)] => Some(std::array::from_fn(|k| {
+                b[0] * c0[k] + b[1] * c1[k] + b[2] * c2[k]
+            })),
+            _ => None,
+        });
+    let texel = match (&mesh.texture, &mesh.uvs) {
+        (Some(tex), Some(uvs)) => match idx.map(|i| uvs.get(i)) {
+            [Some(t0), Some(t1), Some(t2)]
+                if [t0, t1, t2]
+                    .iter()
+                    .all(|t| t[0].is_finite() && t[1].is_finite()) =>
+            {
+                let uv = [
+                    b[0] * t0[0] + b[1] * t1[0] + b[2] * t2[0],
+                    b[0] * t0[1] + b[1] * t1[1] + b[2] * t2[1],
+                ];
+                Some(sample_texture(tex, uv))
+            }
+            _ => None,
+        },
+        _ => None,
+    };
+    match (colour, texel) {
+        (Some(c), Some(t)) => std::array::from_fn(|k| c[k] * t[k]),
+        (Some(c), None) => c,
+        (None, Some(t)) => t,
+        (None, None) => shading.default_albedo,
     }
-    if let (Some(tex), Some(uvs)) = (&mesh.texture, &mesh.uvs)
-        && let (Some(t0), Some(t1), Some(t2)) = (uvs.get(idx[0]), uvs.get(idx[1]), uvs.get(idx[2]))
-        && [t0, t1, t2]
-            .iter()
-            .all(|t| t[0].is_finite() && t[1].is_finite())
-    {
-        let uv = [
-            b[0] * t0[0] + b[1] * t1[0] + b[2] * t2[0],
-            b[0] * t0[1] + b[1] * t1[1] + b[2] * t2[1],
-        ];
-        let s = sample_texture(tex, uv);
-        base = std::array::from_fn(|k| base[k] * s[k]);
-    }
-    base
 }
 
 /// Per-frame shading state: turns rows of a visibility buffer into rows of

@@ -367,3 +367,68 @@ fn render_into_reuses_buffers_without_stale_pixels() {
     assert!(r.render_into(&unit_cube(), &bad, &k, &mut out).is_err());
     assert_eq!(out.mask.size(), (0, 0));
 }
+
+#[test]
+fn texture_is_sampled_with_opengl_uvs() {
+    // A fronto-parallel quad with a 4x4 texture: left half red, right half
+    // green, top rows (v near 1 in OpenGL UVs) brighter. Pixel colours must follow.
+    let shade = |v: u32| if v < 2 { 200 } else { 100 };
+    let tex = universal6d_core::RgbImage::from_fn(4, 4, |u, v| {
+        if u < 2 {
+            [shade(v), 0, 0]
+        } else {
+            [0, shade(v), 0]
+        }
+    });
+    let mut mesh = Mesh::new(
+        vec![
+            Point3::new(-0.1, -0.1, 0.0),
+            Point3::new(0.1, -0.1, 0.0),
+            Point3::new(0.1, 0.1, 0.0),
+            Point3::new(-0.1, 0.1, 0.0),
+        ],
+        vec![[0, 1, 2], [0, 2, 3]],
+    )
+    .unwrap();
+    // Image y is down, object y up here is image-down too (identity pose):
+    // vertex 0 (-0.1, -0.1) is the top-left of the image, UV (0, 1).
+    mesh.uvs = Some(vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]]);
+    mesh.texture = Some(tex);
+    let unlit = CpuRasterizer {
+        shading: universal6d_render::Shading {
+            ambient: 1.0,
+            diffuse: 0.0,
+            ..Default::default()
+        },
+        ..CpuRasterizer::default()
+    };
+    let r = unlit
+        .render(
+            &mesh,
+            &Sim3::rigid(Rotation3::identity(), Vector3::new(0.0, 0.0, 1.0)),
+            &k128(),
+        )
+        .unwrap();
+    // The quad spans pixels 14..114, so texel centres (k + 0.5) / 4 fall on
+    // pixel centres 26.5, 51.5, 76.5, 101.5: no bilinear blending there.
+    assert_eq!(
+        *r.color.get(26, 26).unwrap(),
+        [200, 0, 0],
+        "top-left: red, bright row"
+    );
+    assert_eq!(
+        *r.color.get(101, 51).unwrap(),
+        [0, 200, 0],
+        "top-right: green, bright row"
+    );
+    assert_eq!(
+        *r.color.get(51, 76).unwrap(),
+        [100, 0, 0],
+        "bottom-left: red, dark row"
+    );
+    assert_eq!(
+        *r.color.get(76, 101).unwrap(),
+        [0, 100, 0],
+        "bottom-right: green, dark row"
+    );
+}
