@@ -6,6 +6,8 @@
 //! [`data_dir`] fails loudly when the folder is missing under CI (`CI` set)
 //! and returns `None`, after printing why, elsewhere.
 
+pub mod nocs;
+
 use std::path::PathBuf;
 
 /// Root of the sample data: `$UNIVERSAL6D_DATA`, else `../shared/data`
@@ -64,4 +66,10 @@ pub fn scratch_dir(name: &str) -> std::io::Result<PathBuf> {
     }
     std::fs::create_dir_all(&dir)?;
     Ok(dir)
+}
+
+/// Feature backends beyond the embedded one that this build can offer
+/// (none yet without the `onnx` feature).
+pub fn extra_backends() -> Vec<(String, Box<dyn universal6d_features2d::FeatureExtractor>)> {
+    Vec::new()
 }

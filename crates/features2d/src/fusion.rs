@@ -1,0 +1,220 @@
+use faer::{Accum, Mat, Par, Side};
+
+use crate::{FeatureMap, Features2dError};
+
+/// Fuses the maps of several backends per eq. 1: each map's per-cell
+/// features are L2-normalised, scaled by its weight `alpha`, and
+/// concatenated. All maps must share the same grid (same crop and cell
+/// layout).
+///
+/// # Errors
+/// [`Features2dError::Mismatch`] for differing grids,
+/// [`Features2dError::NotEnoughData`] for no maps or a non-finite weight.
+pub fn fuse(maps: &[(&FeatureMap, f32)]) -> Result<FeatureMap, Features2dError> {
+    let Some((first, _)) = maps.first() else {
+        return Err(Features2dError::NotEnoughData(
+            "fuse needs at least one feature map".into(),
+        ));
+    };
+    for (m, a) in maps {
+        if (m.grid_width(), m.grid_height(), m.crop())
+            != (first.grid_width(), first.grid_height(), first.crop())
+        {
+            return Err(Features2dError::Mismatch(format!(
+                "grid {}x{} over {:?} vs {}x{} over {:?}",
+                m.grid_width(),
+                m.grid_height(),
+                m.crop(),
+                first.grid_width(),
+                first.grid_height(),
+                first.crop()
+            )));
+        }
+        if !a.is_finite() {
+            return Err(Features2dError::NotEnoughData(format!(
+                "fusion weight {a} is not finite"
+            )));
+        }
+    }
+    let normed: Vec<(FeatureMap, f32)> = maps.iter().map(|(m, a)| (m.normalized(), *a)).collect();
+    let channels: usize = normed.iter().map(|(m, _)| m.channels()).sum();
+    let mut data = Vec::with_capacity(first.cells() * channels);
+    for i in 0..first.cells() {
+        for (m, a) in &normed {
+            data.extend(m.feature_at(i).unwrap_or(&[]).iter().map(|v| v * a));
+        }
+    }
+    first.with_data(channels, data)
+}
+
+/// PCA fitted jointly on the selected cells of a (target, reference) pair
+/// (appendix 1.2: "for each 2D universal feature pair ... we reduce its
+/// dimension to 64 using PCA"), applied to every cell of both maps, and the
+/// projected features L2-normalised. `dims` is clamped to the feature
+/// dimension. The sign of each component is fixed (largest loading
+/// positive) so the output is deterministic.
+///
+/// # Errors
+/// [`Features2dError::NotEnoughData`] with fewer than 2 selected cells,
+/// [`Features2dError::Mismatch`] for differing channel counts or mask
+/// lengths, [`Features2dError::Numerical`] if the eigensolver fails.
+pub fn joint_pca(
+    target: &FeatureMap,
+    target_cells: &[bool],
+    reference: &FeatureMap,
+    reference_cells: &[bool],
+    dims: usize,
+) -> Result<(FeatureMap, FeatureMap), Features2dError> {
+    let c = target.channels();
+    if reference.channels() != c {
+        return Err(Features2dError::Mismatch(format!(
+            "{c} vs {} channels",
+            reference.channels()
+        )));
+    }
+    if target_cells.len() != target.cells() || reference_cells.len() != reference.cells() {
+        return Err(Features2dError::Mismatch(
+            "cell masks must have one entry per cell".into(),
+        ));
+    }
+    let rows: Vec<&[f32]> = target_cells
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| **s)
+        .filter_map(|(i, _)| target.feature_at(i))
+        .chain(
+            reference_cells
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| **s)
+                .filter_map(|(i, _)| reference.feature_at(i)),
+        )
+        .collect();
+    let n = rows.len();
+    if n < 2 {
+        return Err(Features2dError::NotEnoughData(format!(
+            "PCA needs at least 2 foreground cells, got {n}"
+        )));
+    }
+    let dims = dims.clamp(1, c);
+    let mut mean = vec![0f32; c];
+    for r in &rows {
+        mean.iter_mut()
+            .zip(r.iter())
+            .for_each(|(m, v)| *m += v / n as f32);
+    }
+    // Centred data X (n x c); covariance Xᵀ X / n (c x c).
+    let x = Mat::<f32>::from_fn(n, c, |i, j| rows[i][j] - mean[j]);
+    let mut cov = Mat::<f32>::zeros(c, c);
+    faer::linalg::matmul::matmul(
+        cov.as_mut(),
+        Accum::Replace,
+        x.transpose(),
+        x.as_ref(),
+        1.0 / n as f32,
+        Par::Seq,
+    );
+    let eig = cov
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| Features2dError::Numerical(format!("{e:?}")))?;
+    let u = eig.U();
+    // Eigenvalues ascend: the top components are the last columns.
+    let mut basis = Mat::<f32>::zeros(c, dims);
+    for k in 0..dims {
+        let col = c - 1 - k;
+        let (mut best, mut sign) = (0f32, 1f32);
+        for i in 0..c {
+            let v = u[(i, col)];
+            if v.abs() > best {
+                best = v.abs();
+                sign = v.signum();
+            }
+        }
+        for i in 0..c {
+            basis[(i, k)] = u[(i, col)] * sign;
+        }
+    }
+    let project = |m: &FeatureMap| -> Result<FeatureMap, Features2dError> {
+        let cells = m.cells();
+        let xm = Mat::<f32>::from_fn(cells, c, |i, j| m.as_slice()[i * c + j] - mean[j]);
+        let mut y = Mat::<f32>::zeros(cells, dims);
+        faer::linalg::matmul::matmul(
+            y.as_mut(),
+            Accum::Replace,
+            xm.as_ref(),
+            basis.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        let mut data = Vec::with_capacity(cells * dims);
+        for i in 0..cells {
+            let row: Vec<f32> = (0..dims).map(|k| y[(i, k)]).collect();
+            let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
+            data.extend(row.iter().map(|v| if norm > 0.0 { v / norm } else { 0.0 }));
+        }
+        m.with_data(dims, data)
+    };
+    Ok((project(target)?, project(reference)?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::CropRect;
+
+    fn map(data: Vec<f32>, c: usize) -> FeatureMap {
+        let cells = data.len() / c;
+        FeatureMap::new(cells, 1, c, data, CropRect::square(0, 0, 10), 14).unwrap()
+    }
+
+    #[test]
+    fn fusion_normalises_weights_and_concatenates() {
+        let a = map(vec![3.0, 4.0, 0.0, 2.0], 2);
+        let b = map(vec![1.0, 0.0, 0.0, 0.0], 2);
+        let f = fuse(&[(&a, 0.7), (&b, 0.3)]).unwrap();
+        assert_eq!(f.channels(), 4);
+        let c0 = f.feature_at(0).unwrap();
+        assert!(
+            (c0[0] - 0.42).abs() < 1e-6
+                && (c0[1] - 0.56).abs() < 1e-6
+                && (c0[2] - 0.3).abs() < 1e-6
+        );
+        // A zero feature stays zero.
+        assert_eq!(f.feature_at(1).unwrap()[2..], [0.0, 0.0]);
+        let other = FeatureMap::new(2, 1, 2, vec![0.0; 4], CropRect::square(5, 0, 10), 14).unwrap();
+        assert!(matches!(
+            fuse(&[(&a, 1.0), (&other, 1.0)]),
+            Err(Features2dError::Mismatch(_))
+        ));
+    }
+
+    #[test]
+    fn pca_recovers_the_dominant_direction() {
+        // Points spread along (1, 1, 0) with tiny noise in z: one component
+        // explains everything; projected features are ±1.
+        let t: Vec<f32> = (0..10)
+            .flat_map(|i| {
+                let s = i as f32 - 4.5;
+                [s, s, 0.01 * (i % 2) as f32]
+            })
+            .collect();
+        let r: Vec<f32> = (0..6)
+            .flat_map(|i| {
+                let s = 2.0 * (i as f32 - 2.5);
+                [s, s, -0.01 * (i % 2) as f32]
+            })
+            .collect();
+        let (tm, rm) = (map(t, 3), map(r, 3));
+        let (pt, pr) = joint_pca(&tm, &[true; 10], &rm, &[true; 6], 1).unwrap();
+        assert_eq!(pt.channels(), 1);
+        // Cells below the mean project to -1, above to +1 (after normalisation).
+        let first = pt.feature_at(0).unwrap()[0];
+        let last = pt.feature_at(9).unwrap()[0];
+        assert!(
+            (first.abs() - 1.0).abs() < 1e-5 && (first + last).abs() < 1e-5,
+            "{first} {last}"
+        );
+        assert!((pr.feature_at(0).unwrap()[0] - first).abs() < 1e-5);
+        assert!(joint_pca(&tm, &[false; 10], &rm, &[false; 6], 1).is_err());
+    }
+}
