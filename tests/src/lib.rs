@@ -68,8 +68,35 @@ pub fn scratch_dir(name: &str) -> std::io::Result<PathBuf> {
     Ok(dir)
 }
 
-/// Feature backends beyond the embedded one that this build can offer
-/// (none yet without the `onnx` feature).
-pub fn extra_backends() -> Vec<(String, Box<dyn universal6d_features2d::FeatureExtractor>)> {
-    Vec::new()
+/// DINOv2 ViT-S/14 at `block` and `size` through ONNX Runtime, when built
+/// with the `onnx` feature and provisioned (`universal6d-models fetch`).
+/// Under CI a missing model is a failure; elsewhere `None` with the reason
+/// printed.
+///
+/// # Panics
+/// Under CI, when the model cannot be loaded.
+#[allow(clippy::panic)]
+pub fn dinov2(
+    block: usize,
+    size: u32,
+) -> Option<Box<dyn universal6d_features2d::FeatureExtractor>> {
+    #[cfg(feature = "onnx")]
+    {
+        match universal6d_features2d::OnnxVit::new(universal6d_features2d::OnnxVitConfig::dinov2(
+            block, size,
+        )) {
+            Ok(v) => Some(Box::new(v)),
+            Err(e) if std::env::var_os("CI").is_some() => panic!("CI needs DINOv2: {e}"),
+            Err(e) => {
+                eprintln!("SKIPPED DINOv2: {e}");
+                None
+            }
+        }
+    }
+    #[cfg(not(feature = "onnx"))]
+    {
+        let _ = (block, size);
+        eprintln!("SKIPPED DINOv2: built without the `onnx` feature");
+        None
+    }
 }

@@ -115,26 +115,29 @@ pub fn match_cells(
         1.0,
         Par::Seq,
     );
-    // Row argmax (target -> reference) and column argmax (reference -> target);
-    // ties go to the lower index.
-    let argmax = |len: usize, f: &dyn Fn(usize) -> f32| {
+    // Row argmax (target -> reference) and column argmax (reference -> target)
+    // in one pass over the column-major score matrix; ties go to the lower
+    // index.
+    let mut row_best = vec![(0usize, f32::NEG_INFINITY); ti.len()];
+    let mut col_best = vec![0usize; ri.len()];
+    for (q, cb) in col_best.iter_mut().enumerate() {
+        let col = s.col_as_slice(q);
         let mut best = (0usize, f32::NEG_INFINITY);
-        for k in 0..len {
-            let v = f(k);
+        for (p, (&v, rb)) in col.iter().zip(row_best.iter_mut()).enumerate() {
             if v > best.1 {
-                best = (k, v);
+                best = (p, v);
+            }
+            if v > rb.1 {
+                *rb = (q, v);
             }
         }
-        best
-    };
-    let col_best: Vec<usize> = (0..ri.len())
-        .map(|q| argmax(ti.len(), &|p| s[(p, q)]).0)
-        .collect();
+        *cb = best.0;
+    }
     let gw_t = target.grid_width();
     let gw_r = reference.grid_width();
     let mut cand: Vec<CellMatch> = (0..ti.len())
         .map(|p| {
-            let (q, sim) = argmax(ri.len(), &|q| s[(p, q)]);
+            let (q, sim) = row_best[p];
             let back = col_best[q];
             let (a, b) = (ti[p], ti[back]);
             let (ax, ay, bx, by) = (

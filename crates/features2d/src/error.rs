@@ -35,6 +35,9 @@ pub enum Features2dError {
     /// A numerical routine failed.
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// An ONNX model or ONNX Runtime problem; the message says what to do.
+    #[error("{0}")]
+    Onnx(String),
     /// Errors of the core types.
     #[error(transparent)]
     Core(#[from] universal6d_core::CoreError),

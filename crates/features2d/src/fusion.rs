@@ -1,6 +1,13 @@
-use faer::{Accum, Mat, Par, Side};
+use faer::{Accum, Mat, Par};
 
 use crate::{FeatureMap, Features2dError};
+
+/// Parallelism of the products: sequential. faer's parallel products are not
+/// bit-identical across thread counts (a test caught it), and results must
+/// not depend on the machine's core count.
+fn par() -> Par {
+    Par::Seq
+}
 
 /// Fuses the maps of several backends per eq. 1: each map's per-cell
 /// features are L2-normalised, scaled by its weight `alpha`, and
@@ -103,35 +110,22 @@ pub fn joint_pca(
             .zip(r.iter())
             .for_each(|(m, v)| *m += v / n as f32);
     }
-    // Centred data X (n x c); covariance Xᵀ X / n (c x c).
+    // Centred data X (n x c).
     let x = Mat::<f32>::from_fn(n, c, |i, j| rows[i][j] - mean[j]);
-    let mut cov = Mat::<f32>::zeros(c, c);
-    faer::linalg::matmul::matmul(
-        cov.as_mut(),
-        Accum::Replace,
-        x.transpose(),
-        x.as_ref(),
-        1.0 / n as f32,
-        Par::Seq,
-    );
-    let eig = cov
-        .self_adjoint_eigen(Side::Lower)
-        .map_err(|e| Features2dError::Numerical(format!("{e:?}")))?;
-    let u = eig.U();
-    // Eigenvalues ascend: the top components are the last columns.
+    let v = exact_components(&x, dims)?;
     let mut basis = Mat::<f32>::zeros(c, dims);
     for k in 0..dims {
-        let col = c - 1 - k;
+        // Fix the sign: the largest loading positive.
         let (mut best, mut sign) = (0f32, 1f32);
         for i in 0..c {
-            let v = u[(i, col)];
-            if v.abs() > best {
-                best = v.abs();
-                sign = v.signum();
+            let val = v[(i, k)];
+            if val.abs() > best {
+                best = val.abs();
+                sign = val.signum();
             }
         }
         for i in 0..c {
-            basis[(i, k)] = u[(i, col)] * sign;
+            basis[(i, k)] = v[(i, k)] * sign;
         }
     }
     let project = |m: &FeatureMap| -> Result<FeatureMap, Features2dError> {
@@ -157,10 +151,66 @@ pub fn joint_pca(
     Ok((project(target)?, project(reference)?))
 }
 
+fn mul(a: faer::MatRef<'_, f32>, b: faer::MatRef<'_, f32>) -> Mat<f32> {
+    let mut out = Mat::<f32>::zeros(a.nrows(), b.ncols());
+    faer::linalg::matmul::matmul(out.as_mut(), Accum::Replace, a, b, 1.0, par());
+    out
+}
+
+/// Top `dims` principal directions (columns, c x dims) from the full
+/// eigendecomposition of the covariance. (A randomized range finder was
+/// tried and was slower here: faer's thin QR of 2048x80 dominated.)
+fn exact_components(x: &Mat<f32>, dims: usize) -> Result<Mat<f32>, Features2dError> {
+    let cov = mul(x.transpose(), x.as_ref());
+    // The eigensolver with explicit sequential parallelism (the convenience
+    // `self_adjoint_eigen` uses the global setting, and its parallel path is
+    // not bit-identical across thread counts).
+    let n = cov.nrows();
+    let mut u = Mat::<f32>::zeros(n, n);
+    let mut s = faer::diag::Diag::<f32>::zeros(n);
+    let scratch = faer::linalg::evd::self_adjoint_evd_scratch::<f32>(
+        n,
+        faer::linalg::evd::ComputeEigenvectors::Yes,
+        Par::Seq,
+        Default::default(),
+    );
+    let mut buf = faer::dyn_stack::MemBuffer::new(scratch);
+    faer::linalg::evd::self_adjoint_evd(
+        cov.as_ref(),
+        s.as_mut(),
+        Some(u.as_mut()),
+        Par::Seq,
+        faer::dyn_stack::MemStack::new(&mut buf),
+        Default::default(),
+    )
+    .map_err(|e| Features2dError::Numerical(format!("{e:?}")))?;
+    let c = x.ncols();
+    // Eigenvalues ascend: the top components are the last columns.
+    Ok(Mat::from_fn(c, dims, |i, k| u[(i, c - 1 - k)]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::CropRect;
+
+    #[test]
+    fn pca_is_identical_on_any_thread_count() {
+        let data: Vec<f32> = (0..400 * 96)
+            .map(|i| ((i as u32).wrapping_mul(2_654_435_761) % 1000) as f32 / 1000.0)
+            .collect();
+        let m = FeatureMap::new(20, 20, 96, data, CropRect::square(0, 0, 280), 280).unwrap();
+        let cells = vec![true; 400];
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| joint_pca(&m, &cells, &m, &cells, 32).unwrap())
+        };
+        let (a, b) = (run(1), run(3));
+        assert_eq!(a.0.as_slice(), b.0.as_slice());
+    }
 
     fn map(data: Vec<f32>, c: usize) -> FeatureMap {
         let cells = data.len() / c;

@@ -60,9 +60,15 @@ mod error;
 mod extractor;
 mod feature_map;
 mod fusion;
+pub mod models;
+pub mod onnx_prep;
+#[cfg(feature = "onnx")]
+mod onnx_vit;
 
 pub use dense::DenseDescriptor;
 pub use error::Features2dError;
 pub use extractor::{CropRect, FeatureExtractor, resample_crop};
 pub use feature_map::FeatureMap;
 pub use fusion::{fuse, joint_pca};
+#[cfg(feature = "onnx")]
+pub use onnx_vit::{OnnxVit, OnnxVitConfig};

@@ -27,7 +27,11 @@ fn main() {
         "DenseDescriptor".into(),
         Box::new(DenseDescriptor::default()),
     )];
-    backends.extend(universal6d_tests::extra_backends());
+    for (block, size) in [(9, 224), (8, 224), (10, 224), (11, 224), (9, 336), (9, 448)] {
+        if let Some(b) = universal6d_tests::dinov2(block, size) {
+            backends.push((format!("DINOv2 block {block} @{size}"), b));
+        }
+    }
     for (name, ex) in &backends {
         for setup in [PrecisionSetup::default()] {
             let t = Instant::now();
