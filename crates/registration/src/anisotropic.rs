@@ -1,6 +1,6 @@
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 
-use crate::umeyama::{moments, procrustes};
+use crate::umeyama::{check_lengths, moments, procrustes};
 use crate::{Degeneracy, RegistrationError, Result};
 
 /// A transform with per-axis scale in the object frame:
@@ -52,22 +52,7 @@ pub fn umeyama_anisotropic(
     weights: Option<&[f64]>,
     max_iters: usize,
 ) -> Result<AnisotropicSim3> {
-    if src.len() != dst.len() {
-        return Err(RegistrationError::LengthMismatch {
-            what: "src vs dst",
-            left: src.len(),
-            right: dst.len(),
-        });
-    }
-    if let Some(w) = weights
-        && w.len() != src.len()
-    {
-        return Err(RegistrationError::LengthMismatch {
-            what: "weights vs points",
-            left: w.len(),
-            right: src.len(),
-        });
-    }
+    check_lengths(src, dst, weights)?;
     anisotropic_with(src.len(), max_iters, |i| {
         (src[i], dst[i], weights.map_or(1.0, |w| w[i]))
     })

@@ -33,6 +33,31 @@ pub(crate) struct Moments {
     pub cov: Matrix3<f64>,
 }
 
+/// Checks that sources, targets and weights have one entry per correspondence.
+pub(crate) fn check_lengths(
+    src: &[Point3<f64>],
+    dst: &[Point3<f64>],
+    weights: Option<&[f64]>,
+) -> Result<()> {
+    if src.len() != dst.len() {
+        return Err(RegistrationError::LengthMismatch {
+            what: "src vs dst",
+            left: src.len(),
+            right: dst.len(),
+        });
+    }
+    if let Some(w) = weights
+        && w.len() != src.len()
+    {
+        return Err(RegistrationError::LengthMismatch {
+            what: "weights vs points",
+            left: w.len(),
+            right: src.len(),
+        });
+    }
+    Ok(())
+}
+
 /// Two-pass weighted moments of `n` correspondences given by `get(i)`.
 pub(crate) fn moments(
     n: usize,
@@ -169,22 +194,7 @@ impl Umeyama {
         dst: &[Point3<f64>],
         weights: Option<&[f64]>,
     ) -> Result<Sim3> {
-        if src.len() != dst.len() {
-            return Err(RegistrationError::LengthMismatch {
-                what: "src vs dst",
-                left: src.len(),
-                right: dst.len(),
-            });
-        }
-        if let Some(w) = weights
-            && w.len() != src.len()
-        {
-            return Err(RegistrationError::LengthMismatch {
-                what: "weights vs points",
-                left: w.len(),
-                right: src.len(),
-            });
-        }
+        check_lengths(src, dst, weights)?;
         self.fit_with(src.len(), |i| {
             (src[i], dst[i], weights.map_or(1.0, |w| w[i]))
         })

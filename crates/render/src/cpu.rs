@@ -1,8 +1,8 @@
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use rayon::prelude::*;
 use universal6d_core::{DepthImage, Image, Intrinsics, Mesh, Sim3};
 
-use crate::rendering::{NO_TRIANGLE, Resolver, validate_inputs};
+use crate::rendering::{NO_TRIANGLE, Resolver, camera_points, validate_inputs};
 use crate::{RenderError, Renderer, Rendering, Shading, VisibilityBuffer};
 
 /// Rows per band: the unit of parallel work (each band owns its rows, so the
@@ -145,11 +145,7 @@ impl CpuRasterizer {
         let near = self.near;
         // Per vertex: camera point, screen position and inverse depth (shared
         // by all the vertex's triangles).
-        let cam: Vec<Vector3<f64>> = mesh
-            .positions
-            .par_iter()
-            .map(|p| pose.apply(&Point3::from(p.coords.cast::<f64>())).coords)
-            .collect();
+        let cam = camera_points(mesh, pose);
         let project = |p: &Vector3<f64>| [k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy];
         let screen: Vec<[f64; 3]> = cam
             .par_iter()

@@ -260,6 +260,14 @@ pub fn resolve(
     }
 }
 
+/// Camera-frame positions of the mesh's vertices under `pose` (f64), in parallel.
+pub(crate) fn camera_points(mesh: &Mesh, pose: &Sim3) -> Vec<Vector3<f64>> {
+    mesh.positions
+        .par_iter()
+        .map(|p| pose.apply(&Point3::from(p.coords.cast::<f64>())).coords)
+        .collect()
+}
+
 /// Checks the inputs every backend needs: a valid mesh, a finite pose with
 /// positive scale, valid intrinsics, and an image of at most `limit` pixels.
 pub(crate) fn validate_inputs(

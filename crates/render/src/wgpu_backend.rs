@@ -9,10 +9,10 @@
 
 use std::sync::mpsc;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use universal6d_core::{DepthImage, Image, Intrinsics, Mesh, Sim3};
 
-use crate::rendering::{NO_TRIANGLE, validate_inputs};
+use crate::rendering::{NO_TRIANGLE, camera_points, validate_inputs};
 use crate::{RenderError, Renderer, Rendering, Shading, VisibilityBuffer, resolve};
 
 const SHADER: &str = r#"
@@ -204,11 +204,7 @@ impl WgpuRenderer {
         let (w, h) = (k.width, k.height);
         let (wf, hf) = (f64::from(w), f64::from(h));
         let zs = FAR / (FAR - self.near);
-        let cam: Vec<Vector3<f64>> = mesh
-            .positions
-            .iter()
-            .map(|p| pose.apply(&Point3::from(p.coords.cast::<f64>())).coords)
-            .collect();
+        let cam = camera_points(mesh, pose);
         let mut bytes: Vec<u8> = Vec::with_capacity(mesh.triangles.len() * 3 * STRIDE as usize);
         let corners = [[1.0f32, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
         for (id, tri) in mesh.triangles.iter().enumerate() {
