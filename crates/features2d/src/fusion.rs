@@ -112,7 +112,7 @@ pub fn joint_pca(
     }
     // Centred data X (n x c).
     let x = Mat::<f32>::from_fn(n, c, |i, j| rows[i][j] - mean[j]);
-    let v = exact_components(&x, dims)?;
+    let v = top_components(&x, dims)?;
     let mut basis = Mat::<f32>::zeros(c, dims);
     for k in 0..dims {
         // Fix the sign: the largest loading positive.
@@ -157,15 +157,12 @@ fn mul(a: faer::MatRef<'_, f32>, b: faer::MatRef<'_, f32>) -> Mat<f32> {
     out
 }
 
-/// Top `dims` principal directions (columns, c x dims) from the full
-/// eigendecomposition of the covariance. (A randomized range finder was
-/// tried and was slower here: faer's thin QR of 2048x80 dominated.)
-fn exact_components(x: &Mat<f32>, dims: usize) -> Result<Mat<f32>, Features2dError> {
-    let cov = mul(x.transpose(), x.as_ref());
-    // The eigensolver with explicit sequential parallelism (the convenience
-    // `self_adjoint_eigen` uses the global setting, and its parallel path is
-    // not bit-identical across thread counts).
-    let n = cov.nrows();
+/// Eigendecomposition of a symmetric matrix, eigenvalues ascending, with
+/// explicit sequential parallelism (the convenience `self_adjoint_eigen`
+/// follows the global setting, whose parallel path is not bit-identical
+/// across thread counts).
+fn sym_eigen(a: &Mat<f32>) -> Result<Mat<f32>, Features2dError> {
+    let n = a.nrows();
     let mut u = Mat::<f32>::zeros(n, n);
     let mut s = faer::diag::Diag::<f32>::zeros(n);
     let scratch = faer::linalg::evd::self_adjoint_evd_scratch::<f32>(
@@ -176,7 +173,7 @@ fn exact_components(x: &Mat<f32>, dims: usize) -> Result<Mat<f32>, Features2dErr
     );
     let mut buf = faer::dyn_stack::MemBuffer::new(scratch);
     faer::linalg::evd::self_adjoint_evd(
-        cov.as_ref(),
+        a.as_ref(),
         s.as_mut(),
         Some(u.as_mut()),
         Par::Seq,
@@ -184,9 +181,67 @@ fn exact_components(x: &Mat<f32>, dims: usize) -> Result<Mat<f32>, Features2dErr
         Default::default(),
     )
     .map_err(|e| Features2dError::Numerical(format!("{e:?}")))?;
-    let c = x.ncols();
-    // Eigenvalues ascend: the top components are the last columns.
-    Ok(Mat::from_fn(c, dims, |i, k| u[(i, c - 1 - k)]))
+    Ok(u)
+}
+
+/// Orthonormalises the columns in place (modified Gram–Schmidt).
+fn orthonormalize(q: &mut Mat<f32>) {
+    for j in 0..q.ncols() {
+        for k in 0..j {
+            let dot: f32 = q
+                .col_as_slice(k)
+                .iter()
+                .zip(q.col_as_slice(j))
+                .map(|(a, b)| a * b)
+                .sum();
+            let prev: Vec<f32> = q.col_as_slice(k).to_vec();
+            for (v, p) in q.col_as_slice_mut(j).iter_mut().zip(&prev) {
+                *v -= dot * p;
+            }
+        }
+        let col = q.col_as_slice_mut(j);
+        let norm = col.iter().map(|v| v * v).sum::<f32>().sqrt();
+        if norm > 0.0 {
+            col.iter_mut().for_each(|v| *v /= norm);
+        }
+    }
+}
+
+/// Extra directions kept during the subspace iteration.
+const OVERSAMPLE: usize = 16;
+/// Subspace iterations: the top-64 subspace of DINOv2 features settles in a
+/// few (the matching precision is unchanged against the full eigensolve).
+const SUBSPACE_ITERS: usize = 6;
+
+/// Top `dims` principal directions (columns, c x dims) of the centred data.
+/// Narrow features use the full eigendecomposition of the covariance; wide
+/// ones a block subspace iteration on it followed by a Rayleigh–Ritz step
+/// (a deterministic start), which replaces a 384x384 eigensolve by a few
+/// 384x80 products and an 80x80 eigensolve.
+fn top_components(x: &Mat<f32>, dims: usize) -> Result<Mat<f32>, Features2dError> {
+    let cov = mul(x.transpose(), x.as_ref());
+    let c = cov.nrows();
+    let l = dims + OVERSAMPLE;
+    if 2 * l >= c {
+        let u = sym_eigen(&cov)?;
+        return Ok(Mat::from_fn(c, dims, |i, k| u[(i, c - 1 - k)]));
+    }
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut q = Mat::<f32>::from_fn(c, l, |_, _| {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+    });
+    orthonormalize(&mut q);
+    for _ in 0..SUBSPACE_ITERS {
+        q = mul(cov.as_ref(), q.as_ref());
+        orthonormalize(&mut q);
+    }
+    let t = mul(q.transpose(), mul(cov.as_ref(), q.as_ref()).as_ref());
+    let u = sym_eigen(&t)?;
+    let v = mul(q.as_ref(), u.as_ref());
+    Ok(Mat::from_fn(c, dims, |i, k| v[(i, l - 1 - k)]))
 }
 
 #[cfg(test)]
@@ -210,6 +265,27 @@ mod tests {
         };
         let (a, b) = (run(1), run(3));
         assert_eq!(a.0.as_slice(), b.0.as_slice());
+    }
+
+    #[test]
+    fn subspace_iteration_finds_the_top_components() {
+        // 600 cells of 128-d features with a decaying spectrum: the top 8 of
+        // the subspace iteration align with the exact eigenvectors.
+        let mut state = 7u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        let x = Mat::<f32>::from_fn(600, 128, |_, j| rnd() * 10.0 / (1.0 + j as f32));
+        let cov = mul(x.transpose(), x.as_ref());
+        let exact = sym_eigen(&cov).unwrap();
+        let fast = top_components(&x, 8).unwrap();
+        for k in 0..8 {
+            let dot: f32 = (0..128).map(|i| exact[(i, 127 - k)] * fast[(i, k)]).sum();
+            assert!(dot.abs() > 0.99, "component {k}: |cos| {}", dot.abs());
+        }
     }
 
     fn map(data: Vec<f32>, c: usize) -> FeatureMap {
