@@ -1,0 +1,87 @@
+//! The coarse estimator on the NOCS real_train sample (5 objects, GT from
+//! the coord map, Wild6D templates as references), with a trivial baseline
+//! first: the table of the pipeline issue.
+//!
+//! `cargo run --release -p universal6d-tests --features onnx --bin nocs_sample_eval`
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a measurement binary
+
+use std::sync::Arc;
+
+use universal6d_core::Intrinsics;
+use universal6d_eval::{AccuracyTable, IouMode, ObjectPose, ObjectResult};
+use universal6d_features2d::{DenseDescriptor, FeatureExtractor};
+use universal6d_pipeline::{Estimator, EstimatorConfig};
+use universal6d_tests::nocs::{load_gt_frame, wild6d_template};
+
+fn main() {
+    let Some(data) = universal6d_tests::data_dir() else {
+        return;
+    };
+    let gt = load_gt_frame(
+        &data.join("nocs/real_train/scene_1/0000"),
+        Intrinsics::real275(),
+    )
+    .unwrap();
+    let mut backends: Vec<(String, Arc<dyn FeatureExtractor>)> = vec![(
+        "DenseDescriptor".into(),
+        Arc::new(DenseDescriptor::default()),
+    )];
+    if let Some(d) = universal6d_tests::dinov2(9, 224) {
+        backends.push(("DINOv2 b9@224".into(), Arc::from(d)));
+    }
+    for (name, ex) in backends {
+        for iterations in [1, 2] {
+            let est = Estimator::new(ex.clone()).with_config(EstimatorConfig {
+                iterations,
+                ..EstimatorConfig::default()
+            });
+            let mut results = Vec::new();
+            println!("{name}, {iterations} iteration(s):");
+            for o in &gt.objects {
+                let mesh = wild6d_template(&data, &o.category).unwrap();
+                // NOCS extents of the GT: the instance's metric box over the GT scale.
+                let txt = std::fs::read_to_string(
+                    data.join(format!("nocs/obj_models/real_train/{}.txt", o.model)),
+                )
+                .unwrap();
+                let e: Vec<f64> = txt.split_whitespace().map(|v| v.parse().unwrap()).collect();
+                let gt_obj = ObjectPose::new(
+                    o.category.clone(),
+                    o.pose,
+                    nalgebra::Vector3::new(e[0], e[1], e[2]) / o.pose.scale,
+                );
+                let reference = est.reference(mesh, o.category.clone()).unwrap();
+                match est.estimate(&gt.frame, &o.mask, &reference) {
+                    Ok(p) => {
+                        let r = ObjectResult::new(
+                            &gt_obj,
+                            &ObjectPose::new(o.category.clone(), p.pose, p.extents),
+                            IouMode::Corrected,
+                        );
+                        println!(
+                            "  {:<7} rot {:>6.1} deg  trans {:>5.1} cm  IoU {:.2}  scale {:.3} (gt {:.3})  conf {:.3}  view {}  features {:.0} ms  other {:.0} ms",
+                            o.category,
+                            r.rot_deg,
+                            r.trans_cm,
+                            r.iou,
+                            p.pose.scale,
+                            o.pose.scale,
+                            p.confidence,
+                            p.view,
+                            p.features_ms,
+                            p.other_ms
+                        );
+                        results.push(r);
+                    }
+                    Err(e) => println!("  {:<7} failed: {e}", o.category),
+                }
+            }
+            print!(
+                "{}",
+                AccuracyTable::new(&results, IouMode::Corrected)
+                    .to_markdown(&format!("{name}, {iterations} it."))
+            );
+        }
+    }
+}
