@@ -48,6 +48,11 @@ pub enum CorrespondError {
     /// A mask selects no cell.
     #[error("the {0} mask selects no foreground cell: check the mask and the crop")]
     EmptyMask(&'static str),
+    /// No matched target cell has valid depth under the mask.
+    #[error(
+        "none of the {0} matched target cells has valid depth under the mask: check the depth image (0 or NaN = invalid) and its depth scale"
+    )]
+    NoValidDepth(usize),
     /// Errors of the feature maps.
     #[error(transparent)]
     Features(#[from] universal6d_features2d::Features2dError),

@@ -64,7 +64,9 @@ fn footprint(map: &FeatureMap, cell: (usize, usize)) -> impl Iterator<Item = (i6
 /// dropped.
 ///
 /// # Errors
-/// [`CorrespondError::Mismatch`] when the mask does not match the frame.
+/// [`CorrespondError::Core`] when the mask does not match the frame,
+/// [`CorrespondError::NoValidDepth`] when no matched target cell has any
+/// valid depth (an all-invalid depth image, or a wrong depth scale).
 pub fn lift(
     matches: &[CellMatch],
     target_map: &FeatureMap,
@@ -77,6 +79,7 @@ pub fn lift(
     frame.check_mask(mask)?;
     let k = frame.intrinsics();
     let mut out = Vec::with_capacity(matches.len());
+    let mut any_depth = false;
     for m in matches {
         let mut depths: Vec<f64> = footprint(target_map, m.target)
             .filter(|&(u, v)| u >= 0 && v >= 0)
@@ -85,6 +88,7 @@ pub fn lift(
             .filter(|d| DepthImage::is_valid_depth(*d))
             .map(f64::from)
             .collect();
+        any_depth |= !depths.is_empty();
         if depths.len() < config.min_valid_pixels {
             continue;
         }
@@ -117,6 +121,9 @@ pub fn lift(
             camera_point,
             similarity: f64::from(m.similarity),
         });
+    }
+    if !matches.is_empty() && !any_depth {
+        return Err(CorrespondError::NoValidDepth(matches.len()));
     }
     Ok(out)
 }
