@@ -243,3 +243,44 @@ pub fn wild6d_template(
 ) -> Result<Mesh, universal6d_core::CoreError> {
     load_mesh(data.join(format!("reference/wild6d/{category}.obj")))
 }
+
+/// Metric bounding-box extents of a NOCS instance, from
+/// `obj_models/real_train/<model>.txt` (its first line).
+///
+/// # Errors
+/// When the file is missing or malformed.
+pub fn instance_extents(
+    data: &Path,
+    model: &str,
+) -> Result<nalgebra::Vector3<f64>, Box<dyn std::error::Error>> {
+    let path = data.join(format!("nocs/obj_models/real_train/{model}.txt"));
+    let txt = std::fs::read_to_string(&path)?;
+    let e: Vec<f64> = txt
+        .split_whitespace()
+        .take(3)
+        .map(str::parse)
+        .collect::<Result<_, _>>()?;
+    match e.as_slice() {
+        [x, y, z] => Ok(nalgebra::Vector3::new(*x, *y, *z)),
+        _ => Err(format!("{}: expected three extents", path.display()).into()),
+    }
+}
+
+impl GtObject {
+    /// The ground truth for the NOCS metrics: the pose and the NOCS-frame box
+    /// (metric extents over the GT scale).
+    ///
+    /// # Errors
+    /// When the instance's extents file cannot be read.
+    pub fn eval_pose(
+        &self,
+        data: &Path,
+    ) -> Result<universal6d_eval::ObjectPose, Box<dyn std::error::Error>> {
+        let e = instance_extents(data, &self.model)?;
+        Ok(universal6d_eval::ObjectPose::new(
+            self.category.clone(),
+            self.pose,
+            e / self.pose.scale,
+        ))
+    }
+}

@@ -48,12 +48,9 @@ fn ground_truth_from_the_coord_map_is_consistent() {
     for o in &gt.objects {
         // NOCS normalises by the bounding-box diagonal: the fitted scale is
         // the metric diagonal of the instance mesh (bbox.txt extents).
-        let txt = std::fs::read_to_string(
-            data.join(format!("nocs/obj_models/real_train/{}.txt", o.model)),
-        )
-        .unwrap();
-        let e: Vec<f64> = txt.split_whitespace().map(|v| v.parse().unwrap()).collect();
-        let diag = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
+        let diag = universal6d_tests::nocs::instance_extents(&data, &o.model)
+            .unwrap()
+            .norm();
         assert!(
             (o.pose.scale / diag - 1.0).abs() < 0.05,
             "{}: scale {} vs diagonal {diag}",

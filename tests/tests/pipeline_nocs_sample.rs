@@ -24,16 +24,7 @@ fn run(ex: Arc<dyn FeatureExtractor>) -> Vec<ObjectResult> {
     gt.objects
         .iter()
         .map(|o| {
-            let txt = std::fs::read_to_string(
-                data.join(format!("nocs/obj_models/real_train/{}.txt", o.model)),
-            )
-            .unwrap();
-            let e: Vec<f64> = txt.split_whitespace().map(|v| v.parse().unwrap()).collect();
-            let gt_obj = ObjectPose::new(
-                o.category.clone(),
-                o.pose,
-                nalgebra::Vector3::new(e[0], e[1], e[2]) / o.pose.scale,
-            );
+            let gt_obj = o.eval_pose(&data).unwrap();
             let reference = est
                 .reference(
                     wild6d_template(&data, &o.category).unwrap(),

@@ -40,17 +40,7 @@ fn main() {
             println!("{name}, {iterations} iteration(s):");
             for o in &gt.objects {
                 let mesh = wild6d_template(&data, &o.category).unwrap();
-                // NOCS extents of the GT: the instance's metric box over the GT scale.
-                let txt = std::fs::read_to_string(
-                    data.join(format!("nocs/obj_models/real_train/{}.txt", o.model)),
-                )
-                .unwrap();
-                let e: Vec<f64> = txt.split_whitespace().map(|v| v.parse().unwrap()).collect();
-                let gt_obj = ObjectPose::new(
-                    o.category.clone(),
-                    o.pose,
-                    nalgebra::Vector3::new(e[0], e[1], e[2]) / o.pose.scale,
-                );
+                let gt_obj = o.eval_pose(&data).unwrap();
                 let reference = est.reference(mesh, o.category.clone()).unwrap();
                 match est.estimate(&gt.frame, &o.mask, &reference) {
                     Ok(p) => {
