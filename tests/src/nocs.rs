@@ -7,9 +7,9 @@ use nalgebra::Point3;
 use universal6d_core::io::{
     instance_masks, load_depth, load_instance_ids, load_mesh, load_nocs_meta, load_rgb,
 };
-use universal6d_core::{Category, Image, Intrinsics, Mask, Mesh, RgbdFrame, Sim3};
-use universal6d_correspond::{LiftConfig, MatchConfig, lift, match_cells};
-use universal6d_features2d::{CropRect, FeatureExtractor, joint_pca};
+use universal6d_core::{Category, Intrinsics, Mask, Mesh, RgbdFrame, Sim3};
+use universal6d_correspond::{MatchConfig, PairConfig, correspond_pair};
+use universal6d_features2d::{CropRect, FeatureExtractor};
 use universal6d_registration::{Correspondence, RansacConfig, Threshold, ransac_similarity};
 use universal6d_render::{CpuRasterizer, Renderer, crop_intrinsics};
 
@@ -179,45 +179,22 @@ pub fn correspondence_precision(
         crop_intrinsics(frame.intrinsics(), bbox, setup.padding, setup.crop_size)?;
     let crop = CropRect::square(x0, y0, side);
     let target_img = if setup.black_background {
-        Image::from_fn(frame.color().width(), frame.color().height(), |u, v| {
-            if obj.mask.get(u, v).copied().unwrap_or(false) {
-                frame.color().get(u, v).copied().unwrap_or([0; 3])
-            } else {
-                [0; 3]
-            }
-        })
+        frame.color().masked(&obj.mask, [0; 3])?
     } else {
         frame.color().clone()
     };
     let rendering = CpuRasterizer::default().render(reference, &obj.pose, &crop_k)?;
     let maps = extractor.extract_batch(&[(&target_img, Some(crop)), (&rendering.color, None)])?;
     let (tmap, rmap) = (&maps[0], &maps[1]);
-    let tcells = tmap.downsample_mask(&obj.mask, 0.5);
-    let rcells = rmap.downsample_mask(&rendering.mask, 0.5);
-    let (tp, rp) = if setup.pca_dims > 0 {
-        joint_pca(tmap, &tcells, rmap, &rcells, setup.pca_dims)?
-    } else {
-        (tmap.clone(), rmap.clone())
-    };
-    let matches = match_cells(
-        &tp,
-        &tcells,
-        &rp,
-        &rcells,
-        &MatchConfig {
+    let pair = PairConfig {
+        pca_dims: setup.pca_dims,
+        matching: MatchConfig {
             m: setup.m,
             ..MatchConfig::default()
         },
-    )?;
-    let lifted = lift(
-        &matches.matches,
-        tmap,
-        frame,
-        &obj.mask,
-        rmap,
-        &rendering,
-        &LiftConfig::default(),
-    )?;
+        ..PairConfig::default()
+    };
+    let (matches, lifted) = correspond_pair(frame, &obj.mask, tmap, rmap, &rendering, &pair)?;
     let inv = obj.pose.inverse();
     let mut errors: Vec<f64> = lifted
         .iter()

@@ -40,6 +40,28 @@ impl<T: Clone> Image<T> {
     }
 }
 
+impl<T: Clone> Image<T> {
+    /// The image with every pixel outside `mask` replaced by `fill` (for
+    /// example the target's background blacked out before feature
+    /// extraction).
+    ///
+    /// # Errors
+    /// [`CoreError::SizeMismatch`] when the mask size differs.
+    pub fn masked(&self, mask: &Mask, fill: T) -> Result<Self> {
+        self.check_same_size(mask, "mask vs image")?;
+        Ok(Self {
+            width: self.width,
+            height: self.height,
+            data: self
+                .data
+                .iter()
+                .zip(&mask.data)
+                .map(|(p, &m)| if m { p.clone() } else { fill.clone() })
+                .collect(),
+        })
+    }
+}
+
 impl<T> Image<T> {
     /// Wraps a row-major buffer.
     ///
@@ -295,6 +317,14 @@ mod tests {
         let n = Mask::from_fn(10, 8, |u, v| (3..5).contains(&u) && (3..7).contains(&v));
         assert!((m.iou(&n).unwrap() - 8.0 / 12.0).abs() < 1e-12);
         assert_eq!(Mask::filled(4, 4, false).bounding_box(), None);
+    }
+
+    #[test]
+    fn masked_replaces_the_outside() {
+        let img = Image::from_vec(2, 2, vec![1u8, 2, 3, 4]).unwrap();
+        let m = Mask::from_vec(2, 2, vec![true, false, false, true]).unwrap();
+        assert_eq!(img.masked(&m, 0).unwrap().into_vec(), vec![1, 0, 0, 4]);
+        assert!(img.masked(&Mask::filled(3, 2, true), 0).is_err());
     }
 
     #[test]

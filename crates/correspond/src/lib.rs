@@ -34,9 +34,11 @@
 
 mod lift;
 mod matching;
+mod pair;
 
 pub use lift::{Correspondence3d, LiftConfig, lift};
 pub use matching::{CellMatch, MatchConfig, MatchResult, Selection, match_cells};
+pub use pair::{PairConfig, correspond_pair};
 
 /// Errors of matching and lifting.
 #[derive(Debug, thiserror::Error)]

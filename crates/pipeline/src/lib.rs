@@ -21,9 +21,9 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::Vector3;
-use universal6d_core::{Category, Image, Mask, Mesh, RgbdFrame, Sim3};
-use universal6d_correspond::{LiftConfig, MatchConfig, lift, match_cells};
-use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap, joint_pca};
+use universal6d_core::{Category, Mask, Mesh, RgbdFrame, Sim3};
+use universal6d_correspond::{CorrespondError, MatchConfig, PairConfig, correspond_pair};
+use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap};
 use universal6d_registration::{Correspondence, RansacConfig, Threshold, ransac_similarity};
 use universal6d_render::{
     CpuRasterizer, Renderer, Rendering, ViewPlan, canonical_views, crop_intrinsics,
@@ -241,34 +241,23 @@ impl Estimator {
         frame: &RgbdFrame,
         mask: &Mask,
         tmap: &FeatureMap,
-        tcells: &[bool],
         rmap: &FeatureMap,
         render: &Rendering,
     ) -> Result<Option<ViewPose>, PipelineError> {
-        let rcells = rmap.downsample_mask(&render.mask, 0.5);
-        if !rcells.iter().any(|c| *c) {
-            return Ok(None);
-        }
-        let (tp, rp) = joint_pca(tmap, tcells, rmap, &rcells, self.config.pca_dims)?;
-        let m = match_cells(
-            &tp,
-            tcells,
-            &rp,
-            &rcells,
-            &MatchConfig {
+        let pair = PairConfig {
+            pca_dims: self.config.pca_dims,
+            matching: MatchConfig {
                 m: self.config.matches,
                 ..MatchConfig::default()
             },
-        )?;
-        let lifted = lift(
-            &m.matches,
-            tmap,
-            frame,
-            mask,
-            rmap,
-            render,
-            &LiftConfig::default(),
-        )?;
+            ..PairConfig::default()
+        };
+        let (m, lifted) = match correspond_pair(frame, mask, tmap, rmap, render, &pair) {
+            Ok(r) => r,
+            // A rendering whose object covers no cell gives no pose for this view.
+            Err(CorrespondError::EmptyMask("reference")) => return Ok(None),
+            Err(e) => return Err(e.into()),
+        };
         let corr: Vec<Correspondence> = lifted.into_iter().map(Correspondence::from).collect();
         let r = ransac_similarity(&corr, &self.config.ransac)?;
         Ok(r.model.map(|pose| ViewPose {
@@ -299,21 +288,14 @@ impl Estimator {
             self.config.crop_size,
         )?;
         let crop = CropRect::square(x0, y0, side);
-        let masked = Image::from_fn(frame.color().width(), frame.color().height(), |u, v| {
-            if mask.get(u, v).copied().unwrap_or(false) {
-                frame.color().get(u, v).copied().unwrap_or([0; 3])
-            } else {
-                [0; 3]
-            }
-        });
+        let masked = frame.color().masked(mask, [0; 3])?;
         let t0 = Instant::now();
         let tmap = self.extractor.extract(&masked, Some(crop))?;
         let mut features_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let tcells = tmap.downsample_mask(mask, 0.5);
         let mut diags = Vec::new();
         let mut best: Option<(usize, ViewPose)> = None;
         for (vi, (plan, render0, rmap0)) in reference.views.iter().enumerate() {
-            let mut current = self.fit_pair(frame, mask, &tmap, &tcells, rmap0, render0)?;
+            let mut current = self.fit_pair(frame, mask, &tmap, rmap0, render0)?;
             let mut confidences = vec![current.as_ref().map_or(0.0, |c| c.confidence)];
             let mut kept = 0;
             for it in 1..self.config.iterations {
@@ -325,7 +307,7 @@ impl Estimator {
                 let tf = Instant::now();
                 let rmap = self.extractor.extract(&render.color, None)?;
                 features_ms += tf.elapsed().as_secs_f64() * 1e3;
-                let next = self.fit_pair(frame, mask, &tmap, &tcells, &rmap, &render)?;
+                let next = self.fit_pair(frame, mask, &tmap, &rmap, &render)?;
                 confidences.push(next.as_ref().map_or(0.0, |c| c.confidence));
                 match next {
                     Some(n) if !self.config.guard || n.confidence > cur.confidence => {
