@@ -3,20 +3,15 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test helpers may fail loudly
 
-use universal6d_core::Intrinsics;
 use universal6d_features2d::{DenseDescriptor, FeatureExtractor};
 use universal6d_tests::nocs::{
-    PrecisionSetup, correspondence_precision, load_gt_frame, wild6d_template,
+    PrecisionSetup, correspondence_precision, sample_frame, wild6d_template,
 };
 use universal6d_tests::require_data;
 
 fn mean_precision(ex: &dyn FeatureExtractor) -> f64 {
     let data = universal6d_tests::data_root();
-    let gt = load_gt_frame(
-        &data.join("nocs/real_train/scene_1/0000"),
-        Intrinsics::real275(),
-    )
-    .unwrap();
+    let gt = sample_frame(&data).unwrap();
     let ratios: Vec<f64> = gt
         .objects
         .iter()
@@ -39,31 +34,28 @@ fn mean_precision(ex: &dyn FeatureExtractor) -> f64 {
 #[test]
 fn ground_truth_from_the_coord_map_is_consistent() {
     let data = require_data!();
-    let gt = load_gt_frame(
-        &data.join("nocs/real_train/scene_1/0000"),
-        Intrinsics::real275(),
-    )
-    .unwrap();
+    let gt = sample_frame(&data).unwrap();
     assert_eq!(gt.objects.len(), 5);
     for o in &gt.objects {
         // NOCS normalises by the bounding-box diagonal: the fitted scale is
         // the metric diagonal of the instance mesh (bbox.txt extents).
-        let diag = universal6d_tests::nocs::instance_extents(&data, &o.model)
-            .unwrap()
-            .norm();
+        // The reader divides the metric extents by the fitted scale, so a
+        // unit NOCS diagonal means scale = metric diagonal.
+        let diag = o.gt.extents.norm();
         assert!(
-            (o.pose.scale / diag - 1.0).abs() < 0.05,
-            "{}: scale {} vs diagonal {diag}",
+            (diag - 1.0).abs() < 0.05,
+            "{}: scale {} gives a NOCS diagonal of {diag}",
             o.model,
-            o.pose.scale
+            o.gt.pose.scale
         );
+        assert_eq!(o.source, universal6d_eval::GtSource::CoordMap);
         assert!(
             o.fit_inliers > 0.8,
             "{}: {} inliers",
             o.model,
             o.fit_inliers
         );
-        assert!((0.3..2.0).contains(&o.pose.translation.z));
+        assert!((0.3..2.0).contains(&o.gt.pose.translation.z));
     }
 }
 

@@ -6,25 +6,20 @@
 
 use std::sync::Arc;
 
-use universal6d_core::Intrinsics;
 use universal6d_eval::{IouMode, ObjectPose, ObjectResult};
 use universal6d_features2d::{DenseDescriptor, FeatureExtractor};
 use universal6d_pipeline::Estimator;
-use universal6d_tests::nocs::{load_gt_frame, wild6d_template};
+use universal6d_tests::nocs::{sample_frame, wild6d_template};
 use universal6d_tests::require_data;
 
 fn run(ex: Arc<dyn FeatureExtractor>) -> Vec<ObjectResult> {
     let data = universal6d_tests::data_root();
-    let gt = load_gt_frame(
-        &data.join("nocs/real_train/scene_1/0000"),
-        Intrinsics::real275(),
-    )
-    .unwrap();
+    let gt = sample_frame(&data).unwrap();
     let est = Estimator::new(ex);
     gt.objects
         .iter()
         .map(|o| {
-            let gt_obj = o.eval_pose(&data).unwrap();
+            let gt_obj = o.gt.clone();
             let reference = est
                 .reference(
                     wild6d_template(&data, &o.category).unwrap(),

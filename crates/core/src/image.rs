@@ -205,6 +205,48 @@ impl Image<bool> {
         bb
     }
 
+    /// The mask grown (`r > 0`, dilation) or shrunk (`r < 0`, erosion) by
+    /// `|r|` pixels with a square structuring element; pixels outside the
+    /// image count as unset. Separable: two 1D passes.
+    ///
+    /// ```
+    /// use universal6d_core::Mask;
+    /// let m = Mask::from_fn(10, 10, |u, v| (3..6).contains(&u) && (3..6).contains(&v));
+    /// assert_eq!(m.grown(1).count(), 25);
+    /// assert_eq!(m.grown(-1).count(), 1);
+    /// ```
+    pub fn grown(&self, r: i32) -> Mask {
+        if r == 0 {
+            return self.clone();
+        }
+        let (w, h) = (self.width as usize, self.height as usize);
+        let k = r.unsigned_abs() as usize;
+        let grow = r > 0;
+        let pass = |src: &[bool], len: usize, stride: usize, lines: usize, step: usize| {
+            let mut out = vec![false; src.len()];
+            for line in 0..lines {
+                let at = |i: usize| src[line * step + i * stride];
+                for i in 0..len {
+                    let (lo, hi) = (i.saturating_sub(k), i + k);
+                    let inside = hi < len && i >= k;
+                    out[line * step + i * stride] = if grow {
+                        (lo..=hi.min(len - 1)).any(at)
+                    } else {
+                        inside && (lo..=hi).all(at)
+                    };
+                }
+            }
+            out
+        };
+        let rows = pass(&self.data, w, 1, h, w);
+        let both = pass(&rows, h, w, w, 1);
+        Mask {
+            width: self.width,
+            height: self.height,
+            data: both,
+        }
+    }
+
     /// Intersection over union with another mask of the same size
     /// (`1.0` when both are empty).
     ///
@@ -299,6 +341,29 @@ impl RgbdFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The separable growth equals the direct square-window definition.
+        #[test]
+        fn grown_matches_the_window_definition(
+            bits in proptest::collection::vec(any::<bool>(), 9 * 7),
+            r in -3i32..=3,
+        ) {
+            let m = Mask::from_vec(9, 7, bits).unwrap();
+            let g = m.grown(r);
+            let k = i64::from(r.abs());
+            for (u, v, &got) in g.enumerate() {
+                let window = (-k..=k).flat_map(|dv| (-k..=k).map(move |du| (du, dv))).map(|(du, dv)| {
+                    let (x, y) = (i64::from(u) + du, i64::from(v) + dv);
+                    x >= 0 && y >= 0 && m.get(x as u32, y as u32).copied().unwrap_or(false)
+                });
+                let want = if r >= 0 { window.clone().any(|b| b) } else { window.clone().all(|b| b) };
+                let want = if r == 0 { *m.get(u, v).unwrap() } else { want };
+                prop_assert_eq!(got, want, "pixel ({}, {}) r {}", u, v, r);
+            }
+        }
+    }
 
     #[test]
     fn from_vec_checks_length() {

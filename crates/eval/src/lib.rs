@@ -1,4 +1,4 @@
-//! # universal6d-eval — NOCS metrics
+//! # universal6d-eval — NOCS metrics, datasets and the trivial baseline
 //!
 //! The category-level metrics of NOCS (Wang et al. 2019, `utils.py` of
 //! hughw19/NOCS_CVPR2019) used by the paper's Table 1:
@@ -18,6 +18,18 @@
 //! * [`AccuracyTable`]: accuracies at IoU 0.25/0.5, 5°2cm, 5°5cm, 10°2cm and
 //!   10°5cm, averaged per category and then over categories.
 //!
+//! Datasets and baselines:
+//!
+//! * [`NocsDataset`]: the NOCS / REAL275 / CAMERA25 reader (colour, 16-bit
+//!   depth in mm, instance mask, meta) with ground truth from the GT pickles
+//!   (`gts/<split>/results_*.pkl`, numpy arrays read in Rust by
+//!   [`load_gt_pickle`]) or, without a pickle, from the coordinate map (how
+//!   NOCS made its GT). Mask R-CNN detection pickles are not read yet: masks
+//!   come from the dataset's instance masks.
+//! * [`trivial_baseline`]: the first row of every table (plane normal as up,
+//!   facing the camera, depth centroid pushed back, mean size).
+//! * The synthetic benchmark's scenes live in `universal6d-synth`.
+//!
 //! Symmetry: bottle, bowl and can always; mug when its handle is not
 //! visible (`handle_visible = false`). The paper treats mugs as symmetric;
 //! pass `handle_visible = false` for every mug to follow it.
@@ -35,394 +47,53 @@
 //! assert!(rot.abs() < 1e-9 && (cm - 50.0).abs() < 1e-9);
 //! ```
 
-use std::collections::BTreeMap;
-use std::fmt;
+mod baseline;
+mod metrics;
+mod nocs;
+mod pickle;
 
-use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
-use universal6d_core::{Category, Sim3};
+pub use baseline::{mean_size, trivial_baseline};
+pub use metrics::{AccuracyTable, COLUMNS, IouMode, ObjectPose, ObjectResult, iou_3d, pose_errors};
+pub use nocs::{GtSource, NocsDataset, NocsFrame, NocsObject, load_frame};
+pub use pickle::{PickleObject, load_gt_pickle};
 
-/// An object's pose and box: `pose` maps the object frame to the camera
-/// (metres), `extents` are the object-frame box side lengths (the metric box
-/// is `pose.scale * extents`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct ObjectPose {
-    /// Category (decides the symmetry handling).
-    pub category: Category,
-    /// Object-to-camera similarity.
-    pub pose: Sim3,
-    /// Object-frame box extents.
-    pub extents: Vector3<f64>,
-    /// Whether a mug's handle is visible (ignored for other categories).
-    pub handle_visible: bool,
-}
+use std::path::PathBuf;
 
-impl ObjectPose {
-    /// An object with the handle treated as not visible (the paper's mug convention).
-    pub fn new(category: Category, pose: Sim3, extents: Vector3<f64>) -> Self {
-        Self {
-            category,
-            pose,
-            extents,
-            handle_visible: false,
-        }
-    }
-
-    /// Whether NOCS evaluates it as symmetric about `y`.
-    pub fn symmetric(&self) -> bool {
-        match self.category {
-            Category::Bottle | Category::Bowl | Category::Can => true,
-            Category::Mug => !self.handle_visible,
-            _ => false,
-        }
-    }
-}
-
-/// Which 3D IoU computation to use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum IouMode {
-    /// The original NOCS code: extrema over x/y/z per corner (`axis=0` on a 3x8 array).
-    Legacy,
-    /// Extrema over the 8 corners per axis (Wild6D's fix).
-    Corrected,
-}
-
-impl fmt::Display for IouMode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            IouMode::Legacy => "legacy NOCS IoU (axis=0)",
-            IouMode::Corrected => "corrected IoU (over corners)",
-        })
-    }
-}
-
-/// The 8 camera-frame corners of a posed box, NOCS corner order.
-fn corners(pose: &Sim3, extents: &Vector3<f64>) -> [Point3<f64>; 8] {
-    let s = extents / 2.0;
-    let signs = [
-        (1., 1., 1.),
-        (1., 1., -1.),
-        (-1., 1., 1.),
-        (-1., 1., -1.),
-        (1., -1., 1.),
-        (1., -1., -1.),
-        (-1., -1., 1.),
-        (-1., -1., -1.),
-    ];
-    signs.map(|(a, b, c)| pose.apply(&Point3::new(a * s.x, b * s.y, c * s.z)))
-}
-
-fn asymmetric_iou(
-    p1: &Sim3,
-    e1: &Vector3<f64>,
-    p2: &Sim3,
-    e2: &Vector3<f64>,
-    mode: IouMode,
-) -> f64 {
-    let (c1, c2) = (corners(p1, e1), corners(p2, e2));
-    let extrema = |c: &[Point3<f64>; 8]| -> (Vec<f64>, Vec<f64>) {
-        match mode {
-            IouMode::Corrected => {
-                let lo = (0..3)
-                    .map(|k| c.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min))
-                    .collect();
-                let hi = (0..3)
-                    .map(|k| c.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max))
-                    .collect();
-                (lo, hi)
-            }
-            IouMode::Legacy => {
-                let lo = c.iter().map(|p| p.x.min(p.y).min(p.z)).collect();
-                let hi = c.iter().map(|p| p.x.max(p.y).max(p.z)).collect();
-                (lo, hi)
-            }
-        }
-    };
-    let ((lo1, hi1), (lo2, hi2)) = (extrema(&c1), extrema(&c2));
-    let omin: Vec<f64> = lo1.iter().zip(&lo2).map(|(a, b)| a.max(*b)).collect();
-    let omax: Vec<f64> = hi1.iter().zip(&hi2).map(|(a, b)| a.min(*b)).collect();
-    let sizes: Vec<f64> = omax.iter().zip(&omin).map(|(a, b)| a - b).collect();
-    let inter = if sizes.iter().any(|s| *s < 0.0) {
-        0.0
-    } else {
-        sizes.iter().product()
-    };
-    let vol = |lo: &[f64], hi: &[f64]| hi.iter().zip(lo).map(|(a, b)| a - b).product::<f64>();
-    let union = vol(&lo1, &hi1) + vol(&lo2, &hi2) - inter;
-    if union > 0.0 { inter / union } else { 0.0 }
-}
-
-/// NOCS 3D IoU of an estimate against the ground truth (see the crate docs).
-pub fn iou_3d(gt: &ObjectPose, est: &ObjectPose, mode: IouMode) -> f64 {
-    if !gt.symmetric() {
-        return asymmetric_iou(&gt.pose, &gt.extents, &est.pose, &est.extents, mode);
-    }
-    (0..20)
-        .map(|i| {
-            let theta = 2.0 * std::f64::consts::PI * f64::from(i) / 19.0;
-            let spin = Sim3::rigid(
-                Rotation3::from_axis_angle(&Vector3::y_axis(), theta),
-                Vector3::zeros(),
-            );
-            asymmetric_iou(
-                &gt.pose,
-                &gt.extents,
-                &est.pose.compose(&spin),
-                &est.extents,
-                mode,
-            )
-        })
-        .fold(0.0, f64::max)
-}
-
-/// Rotation error (degrees) and translation error (centimetres), NOCS style.
-pub fn pose_errors(gt: &ObjectPose, est: &ObjectPose) -> (f64, f64) {
-    let unscaled = |p: &Sim3| -> Matrix3<f64> {
-        let m = p.rotation.matrix() * p.scale;
-        let s = m.determinant().cbrt();
-        if s > 0.0 { m / s } else { m }
-    };
-    let (r1, r2) = (unscaled(&gt.pose), unscaled(&est.pose));
-    let cos = if gt.symmetric() {
-        let (y1, y2) = (r1 * Vector3::y(), r2 * Vector3::y());
-        y1.dot(&y2) / (y1.norm() * y2.norm())
-    } else {
-        ((r1 * r2.transpose()).trace() - 1.0) / 2.0
-    };
-    let rot = cos.clamp(-1.0, 1.0).acos().to_degrees();
-    let cm = (gt.pose.translation - est.pose.translation).norm() * 100.0;
-    (rot, cm)
-}
-
-/// Per-object evaluation result.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ObjectResult {
-    /// Category.
-    pub category: Category,
-    /// 3D IoU.
-    pub iou: f64,
-    /// Rotation error, degrees.
-    pub rot_deg: f64,
-    /// Translation error, centimetres.
-    pub trans_cm: f64,
-}
-
-impl ObjectResult {
-    /// Evaluates one estimate.
-    pub fn new(gt: &ObjectPose, est: &ObjectPose, mode: IouMode) -> Self {
-        let (rot_deg, trans_cm) = pose_errors(gt, est);
-        Self {
-            category: gt.category.clone(),
-            iou: iou_3d(gt, est, mode),
-            rot_deg,
-            trans_cm,
-        }
-    }
-}
-
-/// Accuracies in the layout of the paper's Table 1 (percent), averaged per
-/// category and then over categories.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AccuracyTable {
-    /// Per category: objects and the six accuracies.
-    pub per_category: BTreeMap<String, (usize, [f64; 6])>,
-    /// Mean over categories.
-    pub mean: [f64; 6],
-    /// The IoU computation used.
-    pub mode: IouMode,
-}
-
-/// Column names of [`AccuracyTable`].
-pub const COLUMNS: [&str; 6] = ["IoU25", "IoU50", "5°2cm", "5°5cm", "10°2cm", "10°5cm"];
-
-impl AccuracyTable {
-    /// Builds the table from per-object results.
-    pub fn new(results: &[ObjectResult], mode: IouMode) -> Self {
-        let mut groups: BTreeMap<String, Vec<&ObjectResult>> = BTreeMap::new();
-        for r in results {
-            groups
-                .entry(r.category.name().to_string())
-                .or_default()
-                .push(r);
-        }
-        let hit = |r: &ObjectResult, k: usize| match k {
-            0 => r.iou > 0.25,
-            1 => r.iou > 0.5,
-            2 => r.rot_deg < 5.0 && r.trans_cm < 2.0,
-            3 => r.rot_deg < 5.0 && r.trans_cm < 5.0,
-            4 => r.rot_deg < 10.0 && r.trans_cm < 2.0,
-            _ => r.rot_deg < 10.0 && r.trans_cm < 5.0,
-        };
-        let per_category: BTreeMap<String, (usize, [f64; 6])> = groups
-            .into_iter()
-            .map(|(c, rs)| {
-                let acc = std::array::from_fn(|k| {
-                    100.0 * rs.iter().filter(|r| hit(r, k)).count() as f64 / rs.len() as f64
-                });
-                (c, (rs.len(), acc))
-            })
-            .collect();
-        let n = per_category.len().max(1) as f64;
-        let mean =
-            std::array::from_fn(|k| per_category.values().map(|(_, a)| a[k]).sum::<f64>() / n);
-        Self {
-            per_category,
-            mean,
-            mode,
-        }
-    }
-
-    /// The table as Markdown, with an optional label for the mean row.
-    pub fn to_markdown(&self, label: &str) -> String {
-        let mut s = format!(
-            "| {label} | n | {} |\n|---|---|{}\n",
-            COLUMNS.join(" | "),
-            "---|".repeat(6)
-        );
-        for (c, (n, a)) in &self.per_category {
-            s += &format!(
-                "| {c} | {n} | {} |\n",
-                a.iter()
-                    .map(|v| format!("{v:.1}"))
-                    .collect::<Vec<_>>()
-                    .join(" | ")
-            );
-        }
-        let total: usize = self.per_category.values().map(|(n, _)| n).sum();
-        s += &format!(
-            "| **mean** | {total} | {} |\n",
-            self.mean
-                .iter()
-                .map(|v| format!("{v:.1}"))
-                .collect::<Vec<_>>()
-                .join(" | ")
-        );
-        s += &format!("\n({})\n", self.mode);
-        s
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn obj(c: Category, pose: Sim3, e: [f64; 3]) -> ObjectPose {
-        ObjectPose::new(c, pose, Vector3::from(e))
-    }
-
-    #[test]
-    fn identity_has_iou_one_and_no_error() {
-        let a = obj(
-            Category::Camera,
-            Sim3::new(
-                Rotation3::new(Vector3::new(0.3, 0.2, 0.1)),
-                Vector3::new(0.1, 0.0, 0.8),
-                0.2,
-            )
-            .unwrap(),
-            [1.0, 0.7, 0.4],
-        );
-        for mode in [IouMode::Legacy, IouMode::Corrected] {
-            assert!((iou_3d(&a, &a, mode) - 1.0).abs() < 1e-12);
-        }
-        let (r, t) = pose_errors(&a, &a);
-        assert!(r < 1e-5 && t < 1e-12, "{r} {t}");
-    }
-
-    #[test]
-    fn known_offset_and_legacy_difference() {
-        // Boxes 1x2x3, the estimate 0.5 along x: corrected IoU 3 / 9;
-        // the legacy (axis=0) computation gives 0.28235 (checked with the
-        // NOCS numpy code).
-        let gt = obj(Category::Laptop, Sim3::identity(), [1.0, 2.0, 3.0]);
-        let est = obj(
-            Category::Laptop,
-            Sim3::rigid(Rotation3::identity(), Vector3::new(0.5, 0.0, 0.0)),
-            [1.0, 2.0, 3.0],
-        );
-        assert!((iou_3d(&gt, &est, IouMode::Corrected) - 1.0 / 3.0).abs() < 1e-12);
-        assert!((iou_3d(&gt, &est, IouMode::Legacy) - 0.282_352_941_176_470_6).abs() < 1e-12);
-        // Another case from the numpy reference: smaller estimate, offset (0.1, -0.2, 0.3).
-        let est2 = obj(
-            Category::Laptop,
-            Sim3::rigid(Rotation3::identity(), Vector3::new(0.1, -0.2, 0.3)),
-            [0.8, 1.6, 2.4],
-        );
-        assert!((iou_3d(&gt, &est2, IouMode::Corrected) - 0.512).abs() < 1e-9);
-        assert!((iou_3d(&gt, &est2, IouMode::Legacy) - 0.115_868_777_417_509_09).abs() < 1e-9);
-        let (r, t) = pose_errors(&gt, &est);
-        assert!(r < 1e-6 && (t - 50.0).abs() < 1e-9);
-    }
-
-    #[test]
-    fn symmetric_bottle_rotated_about_y_has_no_rotation_error() {
-        let gt = obj(
-            Category::Bottle,
-            Sim3::new(
-                Rotation3::new(Vector3::new(0.2, 0.0, 0.1)),
-                Vector3::new(0.0, 0.0, 1.0),
-                0.3,
-            )
-            .unwrap(),
-            [0.3, 1.0, 0.3],
-        );
-        let spin = Sim3::rigid(
-            Rotation3::from_axis_angle(&Vector3::y_axis(), 1.1),
-            Vector3::zeros(),
-        );
-        let est = ObjectPose {
-            pose: gt.pose.compose(&spin),
-            ..gt.clone()
-        };
-        let (r, _) = pose_errors(&gt, &est);
-        assert!(r < 1e-6, "{r}");
-        // A laptop with the same rotation is 1.1 rad = 63 degrees off.
-        let lg = ObjectPose {
-            category: Category::Laptop,
-            ..gt.clone()
-        };
-        let le = ObjectPose {
-            category: Category::Laptop,
-            ..est.clone()
-        };
-        assert!((pose_errors(&lg, &le).0 - 1.1f64.to_degrees()).abs() < 1e-6);
-        // A symmetric square-section bottle keeps IoU 1 under the best y spin.
-        assert!(iou_3d(&gt, &est, IouMode::Corrected) > 0.9);
-        // A visible mug handle makes the mug asymmetric.
-        let mug = ObjectPose {
-            category: Category::Mug,
-            handle_visible: true,
-            ..gt.clone()
-        };
-        let mug_est = ObjectPose {
-            pose: est.pose,
-            ..mug.clone()
-        };
-        assert!(pose_errors(&mug, &mug_est).0 > 60.0);
-    }
-
-    #[test]
-    fn table_averages_per_category_then_over_categories() {
-        let r = |c: Category, iou, rot, cm| ObjectResult {
-            category: c,
-            iou,
-            rot_deg: rot,
-            trans_cm: cm,
-        };
-        let results = [
-            r(Category::Mug, 0.6, 4.0, 1.0),
-            r(Category::Mug, 0.3, 20.0, 10.0),
-            r(Category::Can, 0.1, 8.0, 3.0),
-        ];
-        let t = AccuracyTable::new(&results, IouMode::Corrected);
-        assert_eq!(
-            t.per_category["mug"],
-            (2, [100.0, 50.0, 50.0, 50.0, 50.0, 50.0])
-        );
-        assert_eq!(t.per_category["can"], (1, [0.0, 0.0, 0.0, 0.0, 0.0, 100.0]));
-        assert_eq!(t.mean, [50.0, 25.0, 25.0, 25.0, 25.0, 75.0]);
-        assert!(
-            t.to_markdown("method")
-                .contains("| **mean** | 3 | 50.0 | 25.0 |")
-        );
-    }
+/// Errors of the dataset readers and the baseline, naming the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EvalError {
+    /// A file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A file's content is not what the format says.
+    #[error("{}: {reason}", path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A required file or folder does not exist.
+    #[error("{}: {hint}", path.display())]
+    Missing {
+        /// What was looked for.
+        path: PathBuf,
+        /// What to do.
+        hint: String,
+    },
+    /// The baseline could not guess.
+    #[error("trivial baseline: {0}")]
+    Baseline(String),
+    /// Image, mesh or geometry errors.
+    #[error(transparent)]
+    Core(#[from] universal6d_core::CoreError),
+    /// Fitting errors.
+    #[error(transparent)]
+    Registration(#[from] universal6d_registration::RegistrationError),
 }

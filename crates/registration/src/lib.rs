@@ -58,6 +58,7 @@
 mod anisotropic;
 mod error;
 mod estimator;
+mod plane;
 mod ransac;
 pub mod synthetic;
 mod umeyama;
@@ -65,6 +66,7 @@ mod umeyama;
 pub use anisotropic::{AnisotropicSim3, umeyama_anisotropic};
 pub use error::{Degeneracy, RegistrationError};
 pub use estimator::{AnisotropicEstimator, Correspondence, SimilarityEstimator};
+pub use plane::{Plane, PlaneEstimator, fit_plane};
 pub use ransac::{
     Consensus, Estimator, InlierCount, Msac, RansacConfig, RansacResult, Sampler, Threshold,
     UniformSampler, ransac, ransac_similarity,

@@ -8,21 +8,16 @@
 
 use std::time::Instant;
 
-use universal6d_core::Intrinsics;
 use universal6d_features2d::{DenseDescriptor, FeatureExtractor};
 use universal6d_tests::nocs::{
-    PrecisionSetup, correspondence_precision, load_gt_frame, wild6d_template,
+    PrecisionSetup, correspondence_precision, sample_frame, wild6d_template,
 };
 
 fn main() {
     let Some(data) = universal6d_tests::data_dir() else {
         return;
     };
-    let gt = load_gt_frame(
-        &data.join("nocs/real_train/scene_1/0000"),
-        Intrinsics::real275(),
-    )
-    .expect("sample frame");
+    let gt = sample_frame(&data).expect("sample frame");
     let mut backends: Vec<(String, Box<dyn FeatureExtractor>)> = vec![(
         "DenseDescriptor".into(),
         Box::new(DenseDescriptor::default()),

@@ -8,21 +8,16 @@
 
 use std::sync::Arc;
 
-use universal6d_core::Intrinsics;
 use universal6d_eval::{AccuracyTable, IouMode, ObjectPose, ObjectResult};
 use universal6d_features2d::{DenseDescriptor, FeatureExtractor};
 use universal6d_pipeline::{Estimator, EstimatorConfig};
-use universal6d_tests::nocs::{load_gt_frame, wild6d_template};
+use universal6d_tests::nocs::{sample_frame, wild6d_template};
 
 fn main() {
     let Some(data) = universal6d_tests::data_dir() else {
         return;
     };
-    let gt = load_gt_frame(
-        &data.join("nocs/real_train/scene_1/0000"),
-        Intrinsics::real275(),
-    )
-    .unwrap();
+    let gt = sample_frame(&data).unwrap();
     let mut backends: Vec<(String, Arc<dyn FeatureExtractor>)> = vec![(
         "DenseDescriptor".into(),
         Arc::new(DenseDescriptor::default()),
@@ -40,7 +35,7 @@ fn main() {
             println!("{name}, {iterations} iteration(s):");
             for o in &gt.objects {
                 let mesh = wild6d_template(&data, &o.category).unwrap();
-                let gt_obj = o.eval_pose(&data).unwrap();
+                let gt_obj = o.gt.clone();
                 let reference = est.reference(mesh, o.category.clone()).unwrap();
                 match est.estimate(&gt.frame, &o.mask, &reference) {
                     Ok(p) => {
@@ -56,7 +51,7 @@ fn main() {
                             r.trans_cm,
                             r.iou,
                             p.pose.scale,
-                            o.pose.scale,
+                            o.gt.pose.scale,
                             p.confidence,
                             p.view,
                             p.features_ms,

@@ -1,0 +1,151 @@
+//! A plane model for the generic RANSAC driver: the supporting-plane fit of
+//! the trivial baseline (the table under an object).
+
+use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
+
+use crate::{Estimator, InlierCount, RansacConfig, RansacResult, Result, UniformSampler, ransac};
+
+/// A plane `normal · p + offset = 0` with a unit normal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plane {
+    /// Unit normal.
+    pub normal: Vector3<f64>,
+    /// Signed offset.
+    pub offset: f64,
+}
+
+impl Plane {
+    /// Signed distance of `p` to the plane (positive on the normal's side).
+    pub fn signed_distance(&self, p: &Point3<f64>) -> f64 {
+        self.normal.dot(&p.coords) + self.offset
+    }
+}
+
+/// Plane hypotheses from 3 points, least-squares refit by PCA (the normal is
+/// the covariance's smallest eigenvector).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PlaneEstimator;
+
+impl Estimator for PlaneEstimator {
+    type Datum = Point3<f64>;
+    type Model = Plane;
+    const SAMPLE_SIZE: usize = 3;
+
+    fn fit(&self, data: &[Point3<f64>], sample: &[usize]) -> Option<Plane> {
+        if sample.len() > 3 {
+            return self.refit(data, sample);
+        }
+        let (a, b, c) = (data[sample[0]], data[sample[1]], data[sample[2]]);
+        let n = (b - a).cross(&(c - a));
+        let scale = (b - a).norm() * (c - a).norm();
+        if scale.is_nan() || scale <= 0.0 || n.norm() < 1e-9 * scale {
+            return None;
+        }
+        let normal = n.normalize();
+        Some(Plane {
+            normal,
+            offset: -normal.dot(&a.coords),
+        })
+    }
+
+    fn residual(&self, model: &Plane, datum: &Point3<f64>) -> f64 {
+        model.signed_distance(datum).abs()
+    }
+
+    fn refit(&self, data: &[Point3<f64>], inliers: &[usize]) -> Option<Plane> {
+        let n = inliers.len() as f64;
+        let mean = inliers
+            .iter()
+            .map(|&i| data[i].coords)
+            .sum::<Vector3<f64>>()
+            / n;
+        let cov = inliers.iter().fold(Matrix3::zeros(), |acc, &i| {
+            let d = data[i].coords - mean;
+            acc + d * d.transpose()
+        });
+        let eig = SymmetricEigen::new(cov);
+        let k = eig.eigenvalues.imin();
+        let normal = eig.eigenvectors.column(k).into_owned();
+        let normal = normal.try_normalize(1e-12)?;
+        Some(Plane {
+            normal,
+            offset: -normal.dot(&mean),
+        })
+    }
+
+    fn extent(&self, data: &[Point3<f64>]) -> f64 {
+        universal6d_core::Aabb::from_points(data).map_or(0.0, |b| b.diagonal())
+    }
+}
+
+/// Fits a plane to `points` with RANSAC (inlier counting) and a final PCA
+/// refit on the inliers.
+///
+/// # Errors
+/// An invalid configuration. Too few points give a result without a model.
+///
+/// ```
+/// use nalgebra::Point3;
+/// use universal6d_registration::{fit_plane, RansacConfig, Threshold};
+///
+/// let mut pts: Vec<Point3<f64>> = (0..100)
+///     .map(|i| Point3::new(f64::from(i % 10), 2.0, f64::from(i / 10)))
+///     .collect();
+/// pts.push(Point3::new(0.0, 9.0, 0.0)); // an outlier
+/// let cfg = RansacConfig { threshold: Threshold::Absolute(0.01), ..RansacConfig::default() };
+/// let r = fit_plane(&pts, &cfg).unwrap();
+/// let plane = r.model.unwrap();
+/// assert!(plane.normal.y.abs() > 0.999 && r.inliers.len() == 100);
+/// ```
+pub fn fit_plane(points: &[Point3<f64>], config: &RansacConfig) -> Result<RansacResult<Plane>> {
+    let mut sampler = UniformSampler::new(config.seed);
+    ransac(&PlaneEstimator, &InlierCount, &mut sampler, points, config)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Threshold;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn recovers_a_tilted_plane_among_outliers() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let normal = Vector3::new(0.2, 1.0, -0.3).normalize();
+        let offset = -0.7;
+        let (u, v) = (
+            normal.cross(&Vector3::x()).normalize(),
+            normal.cross(&Vector3::z()).normalize(),
+        );
+        let mut pts: Vec<Point3<f64>> = (0..300)
+            .map(|_| {
+                let p = u * rng.random_range(-1.0..1.0) + v * rng.random_range(-1.0..1.0)
+                    - normal * offset
+                    + normal * rng.random_range(-0.002..0.002);
+                Point3::from(p)
+            })
+            .collect();
+        for _ in 0..100 {
+            pts.push(Point3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ));
+        }
+        let cfg = RansacConfig {
+            threshold: Threshold::Absolute(0.005),
+            ..RansacConfig::default()
+        };
+        let r = fit_plane(&pts, &cfg).unwrap();
+        let p = r.model.unwrap();
+        let sign = p.normal.dot(&normal).signum();
+        assert!((p.normal * sign - normal).norm() < 0.01, "{:?}", p.normal);
+        assert!((p.offset * sign - offset).abs() < 0.005, "{}", p.offset);
+        assert!(r.inliers.len() >= 300 && r.inliers.len() < 320);
+        // Collinear points are degenerate: no plane.
+        let line: Vec<Point3<f64>> = (0..10)
+            .map(|i| Point3::new(f64::from(i), 0.0, 0.0))
+            .collect();
+        assert!(fit_plane(&line, &cfg).unwrap().model.is_none());
+    }
+}
