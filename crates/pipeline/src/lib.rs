@@ -3,31 +3,59 @@
 //! [`Estimator::estimate`] implements the keypoint-level coarse stage:
 //!
 //! 1. crop the target around its mask (square, padded) and extract its
-//!    dense features (background blacked out);
+//!    dense features (background blacked out; several backends are fused
+//!    with weights, eq. 1);
 //! 2. for each reference view (front, back, two sides, precomputed once in a
 //!    [`ReferenceModel`]): joint PCA of the pair, cyclical-distance matches
 //!    (eq. 3), lifting (target by depth, reference by object coordinates),
 //!    RANSAC + Umeyama (eq. 4);
 //! 3. re-render the reference at that pose in the target crop's framing and
-//!    repeat (the paper's 2 iterations). The paper does not say what to do
-//!    when an iteration gets worse; here an iteration replaces the previous
+//!    repeat (the paper's 2 iterations; the re-rendered views of all four
+//!    are extracted in one batch). The paper does not say what to do when an
+//!    iteration gets worse; here an iteration replaces the previous
 //!    estimate only when its confidence improves (the guard);
-//! 4. keep the view with the highest confidence (mean cosine similarity of
-//!    its matches).
+//! 4. pose hypotheses (not in the paper): every view's pose, plus rotations
+//!    of the most confident one about the object's up axis (for categories
+//!    that are not rotationally symmetric), each scored by render-and-compare
+//!    against the target mask and depth ([`HypothesisConfig`]); the best
+//!    score wins. With hypotheses off, the most confident view wins, as in
+//!    the paper.
 //!
 //! The refinement of 3.3 plugs in after this stage (its own crate, to come).
+//!
+//! ```no_run
+//! use std::sync::Arc;
+//! use universal6d_core::{io, Category, Intrinsics, RgbdFrame};
+//! use universal6d_features2d::DenseDescriptor;
+//! use universal6d_pipeline::Estimator;
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let estimator = Estimator::builder()
+//!     .extractor(Arc::new(DenseDescriptor::default()))
+//!     .build()?;
+//! let reference = estimator.reference(io::load_mesh("mug.obj")?, Category::Mug)?;
+//! let frame = RgbdFrame::new(
+//!     io::load_rgb("color.png")?,
+//!     io::load_depth("depth.png", 0.001)?,
+//!     Intrinsics::real275(),
+//! )?;
+//! let mask = io::load_instance_ids("mask.png")?.map(|id| *id == 1);
+//! let est = estimator.estimate(&frame, &mask, &reference)?;
+//! println!("{:?} scale {}", est.pose.translation, est.pose.scale);
+//! # Ok(())
+//! # }
+//! ```
 
-use std::sync::Arc;
-use std::time::Instant;
+mod compare;
+mod estimator;
 
-use nalgebra::Vector3;
-use universal6d_core::{Category, Mask, Mesh, RgbdFrame, Sim3};
-use universal6d_correspond::{CorrespondError, MatchConfig, PairConfig, correspond_pair};
-use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap};
-use universal6d_registration::{Correspondence, RansacConfig, Threshold, ransac_similarity};
-use universal6d_render::{
-    CpuRasterizer, Renderer, Rendering, ViewPlan, canonical_views, crop_intrinsics,
+pub use compare::CompareScore;
+pub use estimator::{
+    Estimator, EstimatorBuilder, Hypothesis, HypothesisSource, PoseEstimate, ReferenceModel,
+    Timings, ViewDiagnostics,
 };
+
+use universal6d_registration::{RansacConfig, Threshold};
 
 /// Errors of the estimator, naming the stage that failed.
 #[derive(Debug, thiserror::Error)]
@@ -39,6 +67,19 @@ pub enum PipelineError {
     /// No view produced a pose (too few valid correspondences everywhere).
     #[error("no reference view produced a pose: {0}")]
     NoPose(String),
+    /// The builder was given no feature extractor.
+    #[error("the estimator needs at least one feature extractor: call EstimatorBuilder::extractor")]
+    NoExtractor,
+    /// An invalid setting.
+    #[error("invalid estimator setting {field} = {value}: expected {hint}")]
+    InvalidConfig {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is valid.
+        hint: &'static str,
+    },
     /// Rendering failed.
     #[error(transparent)]
     Render(#[from] universal6d_render::RenderError),
@@ -54,6 +95,47 @@ pub enum PipelineError {
     /// Core errors (sizes, intrinsics).
     #[error(transparent)]
     Core(#[from] universal6d_core::CoreError),
+}
+
+/// Pose hypotheses and their render-and-compare scoring (not in the paper).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HypothesisConfig {
+    /// Score every view's pose, not only the most confident one's.
+    pub per_view: bool,
+    /// Rotations of the most confident pose about the object's up (`y`)
+    /// axis, evenly spaced (7 = every 45°); skipped for bottles, bowls and
+    /// cans, whose shapes cannot tell them apart.
+    pub spins: usize,
+    /// Side of the comparison crop, pixels.
+    pub compare_size: u32,
+    /// Depth agreement tolerance, metres.
+    pub depth_tolerance: f64,
+}
+
+impl HypothesisConfig {
+    /// No hypotheses: the most confident view wins (the paper's rule).
+    pub const OFF: Self = Self {
+        per_view: false,
+        spins: 0,
+        compare_size: 96,
+        depth_tolerance: 0.02,
+    };
+
+    /// Whether any scoring happens.
+    pub fn enabled(&self) -> bool {
+        self.per_view || self.spins > 0
+    }
+}
+
+impl Default for HypothesisConfig {
+    fn default() -> Self {
+        Self {
+            per_view: true,
+            spins: 7,
+            compare_size: 96,
+            depth_tolerance: 0.02,
+        }
+    }
 }
 
 /// Settings of the coarse stage; the defaults follow the paper where it
@@ -81,6 +163,8 @@ pub struct EstimatorConfig {
     pub guard: bool,
     /// RANSAC settings.
     pub ransac: RansacConfig,
+    /// Pose hypotheses.
+    pub hypotheses: HypothesisConfig,
 }
 
 impl Default for EstimatorConfig {
@@ -99,251 +183,42 @@ impl Default for EstimatorConfig {
                 threshold: Threshold::Relative(0.05),
                 ..RansacConfig::default()
             },
+            hypotheses: HypothesisConfig::default(),
         }
     }
 }
 
-/// What does not depend on the frame: the reference mesh, its canonical
-/// views, their renderings and features. Build once per (mesh, extractor)
-/// with [`Estimator::reference`]; `Send + Sync`, reusable across frames.
-#[derive(Debug, Clone)]
-pub struct ReferenceModel {
-    /// The reference mesh (object frame: NOCS-canonical).
-    pub mesh: Mesh,
-    /// Its category.
-    pub category: Category,
-    views: Vec<(ViewPlan, Rendering, FeatureMap)>,
-}
-
-/// Diagnostics of one reference view.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ViewDiagnostics {
-    /// Azimuth of the initial view, degrees.
-    pub azimuth_deg: f64,
-    /// Confidence after each iteration.
-    pub confidences: Vec<f32>,
-    /// Lifted correspondences of the kept iteration.
-    pub correspondences: usize,
-    /// RANSAC inliers of the kept iteration.
-    pub inliers: usize,
-    /// Iteration kept (0-based).
-    pub kept_iteration: usize,
-}
-
-/// The result of [`Estimator::estimate`].
-#[derive(Debug, Clone)]
-pub struct PoseEstimate {
-    /// Object-to-camera similarity.
-    pub pose: Sim3,
-    /// Object-frame box extents (the metric box is `pose.scale * extents`).
-    pub extents: Vector3<f64>,
-    /// Confidence of the chosen view.
-    pub confidence: f32,
-    /// Index of the chosen view.
-    pub view: usize,
-    /// Per-view diagnostics.
-    pub views: Vec<ViewDiagnostics>,
-    /// Milliseconds spent in feature extraction (network forwards).
-    pub features_ms: f64,
-    /// Milliseconds spent elsewhere (rendering, PCA, matching, RANSAC).
-    pub other_ms: f64,
-}
-
-/// The estimator: a feature backend, a renderer and the settings.
-pub struct Estimator {
-    extractor: Arc<dyn FeatureExtractor>,
-    renderer: Arc<dyn Renderer>,
-    /// Settings.
-    pub config: EstimatorConfig,
-}
-
-impl std::fmt::Debug for Estimator {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Estimator")
-            .field("extractor", &self.extractor.name())
-            .field("renderer", &self.renderer.name())
-            .field("config", &self.config)
-            .finish()
-    }
-}
-
-struct ViewPose {
-    pose: Sim3,
-    confidence: f32,
-    correspondences: usize,
-    inliers: usize,
-}
-
-impl Estimator {
-    /// An estimator with the given feature backend (shared, e.g. one
-    /// network for several estimators), the CPU rasterizer and default
-    /// settings.
-    pub fn new(extractor: Arc<dyn FeatureExtractor>) -> Self {
-        Self {
-            extractor,
-            renderer: Arc::new(CpuRasterizer::default()),
-            config: EstimatorConfig::default(),
+impl EstimatorConfig {
+    pub(crate) fn validate(&self) -> Result<(), PipelineError> {
+        let bad =
+            |field, value: f64, hint| Err(PipelineError::InvalidConfig { field, value, hint });
+        if self.views == 0 {
+            return bad("views", 0.0, "at least 1 reference view");
         }
-    }
-
-    /// Replaces the renderer.
-    pub fn with_renderer(mut self, renderer: Arc<dyn Renderer>) -> Self {
-        self.renderer = renderer;
-        self
-    }
-
-    /// Replaces the settings.
-    pub fn with_config(mut self, config: EstimatorConfig) -> Self {
-        self.config = config;
-        self
-    }
-
-    /// Precomputes a reference model: canonical views, renderings, features.
-    ///
-    /// # Errors
-    /// Rendering or feature errors.
-    pub fn reference(
-        &self,
-        mesh: Mesh,
-        category: Category,
-    ) -> Result<ReferenceModel, PipelineError> {
-        let plans = canonical_views(
-            &mesh,
-            self.config.views,
-            self.config.elevation_deg,
-            self.config.fill,
-            self.config.crop_size,
-        )?;
-        let renders: Vec<Rendering> = plans
-            .iter()
-            .map(|p| self.renderer.render(&mesh, &p.pose, &p.intrinsics))
-            .collect::<Result<_, _>>()?;
-        let inputs: Vec<(&universal6d_core::RgbImage, Option<CropRect>)> =
-            renders.iter().map(|r| (&r.color, None)).collect();
-        let feats = self.extractor.extract_batch(&inputs)?;
-        let views = plans
-            .into_iter()
-            .zip(renders)
-            .zip(feats)
-            .map(|((p, r), f)| (p, r, f))
-            .collect();
-        Ok(ReferenceModel {
-            mesh,
-            category,
-            views,
-        })
-    }
-
-    /// Match, lift and fit one (target, reference rendering) pair.
-    #[allow(clippy::too_many_arguments)]
-    fn fit_pair(
-        &self,
-        frame: &RgbdFrame,
-        mask: &Mask,
-        tmap: &FeatureMap,
-        rmap: &FeatureMap,
-        render: &Rendering,
-    ) -> Result<Option<ViewPose>, PipelineError> {
-        let pair = PairConfig {
-            pca_dims: self.config.pca_dims,
-            matching: MatchConfig {
-                m: self.config.matches,
-                ..MatchConfig::default()
-            },
-            ..PairConfig::default()
-        };
-        let (m, lifted) = match correspond_pair(frame, mask, tmap, rmap, render, &pair) {
-            Ok(r) => r,
-            // A rendering whose object covers no cell gives no pose for this view.
-            Err(CorrespondError::EmptyMask("reference")) => return Ok(None),
-            Err(e) => return Err(e.into()),
-        };
-        let corr: Vec<Correspondence> = lifted.into_iter().map(Correspondence::from).collect();
-        let r = ransac_similarity(&corr, &self.config.ransac)?;
-        Ok(r.model.map(|pose| ViewPose {
-            pose,
-            confidence: m.confidence,
-            correspondences: corr.len(),
-            inliers: r.inliers.len(),
-        }))
-    }
-
-    /// Estimates the pose and size of the object under `mask` in `frame`.
-    ///
-    /// # Errors
-    /// [`PipelineError::EmptyMask`], [`PipelineError::NoPose`] when no view
-    /// yields a pose, and the errors of the stages.
-    pub fn estimate(
-        &self,
-        frame: &RgbdFrame,
-        mask: &Mask,
-        reference: &ReferenceModel,
-    ) -> Result<PoseEstimate, PipelineError> {
-        frame.check_mask(mask)?;
-        let bbox = mask.bounding_box().ok_or(PipelineError::EmptyMask)?;
-        let (crop_k, (x0, y0, side)) = crop_intrinsics(
-            frame.intrinsics(),
-            bbox,
-            self.config.padding,
-            self.config.crop_size,
-        )?;
-        let crop = CropRect::square(x0, y0, side);
-        let masked = frame.color().masked(mask, [0; 3])?;
-        let t0 = Instant::now();
-        let tmap = self.extractor.extract(&masked, Some(crop))?;
-        let mut features_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let mut diags = Vec::new();
-        let mut best: Option<(usize, ViewPose)> = None;
-        for (vi, (plan, render0, rmap0)) in reference.views.iter().enumerate() {
-            let mut current = self.fit_pair(frame, mask, &tmap, rmap0, render0)?;
-            let mut confidences = vec![current.as_ref().map_or(0.0, |c| c.confidence)];
-            let mut kept = 0;
-            for it in 1..self.config.iterations {
-                let Some(cur) = &current else { break };
-                let render = self.renderer.render(&reference.mesh, &cur.pose, &crop_k)?;
-                if render.empty {
-                    break;
-                }
-                let tf = Instant::now();
-                let rmap = self.extractor.extract(&render.color, None)?;
-                features_ms += tf.elapsed().as_secs_f64() * 1e3;
-                let next = self.fit_pair(frame, mask, &tmap, &rmap, &render)?;
-                confidences.push(next.as_ref().map_or(0.0, |c| c.confidence));
-                match next {
-                    Some(n) if !self.config.guard || n.confidence > cur.confidence => {
-                        current = Some(n);
-                        kept = it;
-                    }
-                    _ => {}
-                }
-            }
-            diags.push(ViewDiagnostics {
-                azimuth_deg: plan.azimuth_deg,
-                confidences,
-                correspondences: current.as_ref().map_or(0, |c| c.correspondences),
-                inliers: current.as_ref().map_or(0, |c| c.inliers),
-                kept_iteration: kept,
-            });
-            if let Some(c) = current
-                && best
-                    .as_ref()
-                    .is_none_or(|(_, b)| c.confidence > b.confidence)
-            {
-                best = Some((vi, c));
-            }
+        if self.iterations == 0 {
+            return bad("iterations", 0.0, "at least 1 coarse iteration");
         }
-        let (view, chosen) = best.ok_or_else(|| {
-            PipelineError::NoPose(format!("{} views tried", reference.views.len()))
-        })?;
-        let other_ms = t0.elapsed().as_secs_f64() * 1e3 - features_ms;
-        Ok(PoseEstimate {
-            pose: chosen.pose,
-            extents: reference.mesh.extents(),
-            confidence: chosen.confidence,
-            view,
-            views: diags,
-            features_ms,
-            other_ms: other_ms.max(0.0),
-        })
+        if self.matches < 3 {
+            return bad("matches", self.matches as f64, "at least 3 correspondences");
+        }
+        if self.crop_size < 14 {
+            return bad("crop_size", f64::from(self.crop_size), "at least 14 pixels");
+        }
+        if self.hypotheses.enabled() && self.hypotheses.compare_size < 8 {
+            return bad(
+                "hypotheses.compare_size",
+                f64::from(self.hypotheses.compare_size),
+                "at least 8 pixels",
+            );
+        }
+        let t = self.hypotheses.depth_tolerance;
+        if !(t.is_finite() && t > 0.0) {
+            return bad(
+                "hypotheses.depth_tolerance",
+                t,
+                "a positive distance in metres",
+            );
+        }
+        Ok(())
     }
 }

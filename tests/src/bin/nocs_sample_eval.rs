@@ -27,10 +27,12 @@ fn main() {
     }
     for (name, ex) in backends {
         for iterations in [1, 2] {
-            let est = Estimator::new(ex.clone()).with_config(EstimatorConfig {
-                iterations,
-                ..EstimatorConfig::default()
-            });
+            let est = Estimator::new(ex.clone())
+                .with_config(EstimatorConfig {
+                    iterations,
+                    ..EstimatorConfig::default()
+                })
+                .unwrap();
             let mut results = Vec::new();
             println!("{name}, {iterations} iteration(s):");
             for o in &gt.objects {
@@ -54,8 +56,8 @@ fn main() {
                             o.gt.pose.scale,
                             p.confidence,
                             p.view,
-                            p.features_ms,
-                            p.other_ms
+                            p.timings.features_ms,
+                            p.timings.other_ms()
                         );
                         results.push(r);
                     }
