@@ -120,7 +120,9 @@ pub fn correspondence_precision(
     })
 }
 
-/// The Wild6D template of a category.
+/// The Wild6D template of a category, normalised to the NOCS frame
+/// (centred on its box, unit diagonal: the mug template's box is off
+/// centre by its handle).
 ///
 /// # Errors
 /// Loader errors.
@@ -128,5 +130,9 @@ pub fn wild6d_template(
     data: &Path,
     category: &Category,
 ) -> Result<Mesh, universal6d_core::CoreError> {
-    load_mesh(data.join(format!("reference/wild6d/{category}.obj")))
+    Ok(
+        load_mesh(data.join(format!("reference/wild6d/{category}.obj")))?
+            .normalized()?
+            .0,
+    )
 }

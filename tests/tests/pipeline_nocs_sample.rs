@@ -1,6 +1,7 @@
 //! The coarse estimator on the five objects of the real NOCS sample, with
-//! the Wild6D templates as references (the table is in the bin
-//! `nocs_sample_eval`). Floors are set below the measured values.
+//! the Wild6D templates as references (the table: `universal6d eval nocs
+//! --root ../shared/data/nocs --split real_train --reference-dir
+//! ../shared/data/reference/wild6d`). Floors are set below the measured values.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test helpers may fail loudly
 

@@ -1,0 +1,227 @@
+//! # universal6d — the command line
+//!
+//! * `universal6d estimate`: one object of one RGB-D frame → JSON (`sRT`,
+//!   rotation, translation, scale, extents, confidence, timings);
+//! * `universal6d eval nocs`: every object of a NOCS/REAL275 split, with a
+//!   progress line and the Table-1 summary (trivial baseline first);
+//! * `universal6d bench synthetic`: generated scenes, the same table plus
+//!   time per object; `--ablation` adds the rows of the paper's Table 3;
+//! * `universal6d demo`: one generated scene end to end, per-object errors
+//!   and an overlay PNG with ground-truth (red) and estimated (green) boxes.
+//!
+//! Errors in arguments or files print one line and exit with code 2.
+
+mod overlay;
+mod records;
+mod runner;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// Zero-shot category-level 6-DoF pose and size estimation from one RGB-D
+/// frame, a mask and a reference mesh of the category.
+#[derive(Debug, Parser)]
+#[command(name = "universal6d", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Estimate the pose and size of one object.
+    Estimate(EstimateArgs),
+    /// Evaluate on a dataset.
+    #[command(subcommand)]
+    Eval(EvalCommand),
+    /// Run a benchmark.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+    /// Run end to end on a generated scene and draw the boxes.
+    Demo(DemoArgs),
+}
+
+/// Which 2D feature backend to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Features {
+    /// DINOv2 when provisioned, else the descriptor (with a note).
+    Auto,
+    /// DINOv2 ViT-S/14 through ONNX Runtime (fails when not provisioned).
+    Dinov2,
+    /// The embedded classical descriptor (a fallback, not the paper's features).
+    Descriptor,
+}
+
+/// Settings shared by every command that estimates.
+#[derive(Debug, Clone, Args)]
+pub struct MethodArgs {
+    /// 2D feature backend.
+    #[arg(long, value_enum, default_value_t = Features::Auto)]
+    pub features: Features,
+    /// Coarse iterations (the paper: 2).
+    #[arg(long, default_value_t = 2)]
+    pub iterations: usize,
+    /// Turn off the render-and-compare pose hypotheses.
+    #[arg(long)]
+    pub no_hypotheses: bool,
+    /// Seed of RANSAC.
+    #[arg(long, default_value_t = 0)]
+    pub ransac_seed: u64,
+}
+
+/// Settings of the commands that print a table.
+#[derive(Debug, Clone, Args)]
+pub struct TableArgs {
+    /// Also run the ablation rows (1 vs 2 iterations, with and without hypotheses).
+    #[arg(long)]
+    pub ablation: bool,
+    /// Write `gt.json` and one `<id>.json` per object (estimates of the main row) into this folder.
+    #[arg(long)]
+    pub output: Option<PathBuf>,
+    /// Print each object's errors (main row) after the table.
+    #[arg(long)]
+    pub per_object: bool,
+}
+
+#[derive(Debug, Args)]
+struct EstimateArgs {
+    /// Colour image (PNG or JPEG).
+    #[arg(long)]
+    color: PathBuf,
+    /// Depth image (16-bit PNG).
+    #[arg(long)]
+    depth: PathBuf,
+    /// Metres per depth unit.
+    #[arg(long, default_value_t = 0.001)]
+    depth_scale: f64,
+    /// Mask image: binary, or instance ids with --mask-id.
+    #[arg(long)]
+    mask: PathBuf,
+    /// Instance id selecting the object in an id mask (default: any non-zero, non-255 pixel).
+    #[arg(long)]
+    mask_id: Option<u8>,
+    /// Intrinsics `fx,fy,cx,cy` (OpenCV convention: pixel centres at integers).
+    #[arg(long)]
+    intrinsics: String,
+    /// Reference mesh of the category (OBJ, glTF or GLB); normalised to the
+    /// NOCS frame (centred, unit diagonal).
+    #[arg(long)]
+    reference: PathBuf,
+    /// Category of the object (decides the hypotheses' symmetry handling).
+    #[arg(long, default_value = "other")]
+    category: String,
+    #[command(flatten)]
+    method: MethodArgs,
+    /// Output JSON file.
+    #[arg(long)]
+    output: PathBuf,
+}
+
+#[derive(Debug, Subcommand)]
+enum EvalCommand {
+    /// A NOCS-layout split (REAL275, CAMERA25).
+    Nocs(EvalNocsArgs),
+}
+
+#[derive(Debug, Args)]
+struct EvalNocsArgs {
+    /// Dataset root (holding the split folder, `gts/` and `obj_models/`).
+    #[arg(long)]
+    root: PathBuf,
+    /// Split: real_test, real_train or val.
+    #[arg(long, default_value = "real_test")]
+    split: String,
+    /// Folder with one reference mesh per category, `<category>.obj` (e.g. the Wild6D templates).
+    #[arg(long)]
+    reference_dir: PathBuf,
+    #[command(flatten)]
+    method: MethodArgs,
+    #[command(flatten)]
+    table: TableArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// Generated tabletop scenes with exact ground truth.
+    Synthetic(BenchArgs),
+}
+
+#[derive(Debug, Args)]
+struct BenchArgs {
+    /// Seed of the first scene (scenes use seed, seed + 1, ...).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of scenes.
+    #[arg(long, default_value_t = 20)]
+    scenes: u64,
+    /// Use `<dir>/<category>.obj` as references (e.g. the Wild6D templates)
+    /// instead of procedural reference instances.
+    #[arg(long)]
+    reference_dir: Option<PathBuf>,
+    #[command(flatten)]
+    method: MethodArgs,
+    #[command(flatten)]
+    table: TableArgs,
+}
+
+#[derive(Debug, Args)]
+struct DemoArgs {
+    /// Seed of the generated scene.
+    #[arg(long, default_value_t = 4)]
+    seed: u64,
+    #[command(flatten)]
+    method: MethodArgs,
+    /// Overlay PNG to write.
+    #[arg(long, default_value = "universal6d-demo.png")]
+    output: PathBuf,
+}
+
+/// An error of the command line: one line for the user.
+#[derive(Debug)]
+pub struct CliError(pub String);
+
+impl<E: std::error::Error> From<E> for CliError {
+    fn from(e: E) -> Self {
+        CliError(e.to_string())
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Estimate(a) => runner::estimate(
+            &runner::EstimateInputs {
+                color: a.color,
+                depth: a.depth,
+                depth_scale: a.depth_scale,
+                mask: a.mask,
+                mask_id: a.mask_id,
+                intrinsics: a.intrinsics,
+                reference: a.reference,
+                category: a.category,
+                output: a.output,
+            },
+            &a.method,
+        ),
+        Command::Eval(EvalCommand::Nocs(a)) => {
+            runner::eval_nocs(&a.root, &a.split, &a.reference_dir, &a.method, &a.table)
+        }
+        Command::Bench(BenchCommand::Synthetic(a)) => runner::bench_synthetic(
+            a.seed,
+            a.scenes,
+            a.reference_dir.as_deref(),
+            &a.method,
+            &a.table,
+        ),
+        Command::Demo(a) => runner::demo(a.seed, &a.method, &a.output),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(CliError(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+    }
+}
