@@ -60,6 +60,32 @@ impl<T: Clone> Image<T> {
                 .collect(),
         })
     }
+
+    /// Nearest-pixel resampling of the square window `(x0, y0, side)` (which
+    /// may extend past the borders; outside pixels become `fill`) to
+    /// `size x size`: output pixel `(i, j)` takes the source pixel under its
+    /// centre. Pairs with `Intrinsics::crop_resize(x0, y0, side, side, size, size)`.
+    ///
+    /// ```
+    /// use universal6d_core::Image;
+    /// let img = Image::from_fn(4, 4, |u, v| u + 10 * v);
+    /// let w = img.resample_window((2, 2, 4), 2, 99);
+    /// assert_eq!(w.as_slice(), &[33, 99, 99, 99]); // source pixel (3, 3) under the first centre
+    /// ```
+    pub fn resample_window(&self, window: (i64, i64, u32), size: u32, fill: T) -> Self {
+        let (x0, y0, side) = window;
+        let scale = f64::from(side) / f64::from(size.max(1));
+        Self::from_fn(size, size, |i, j| {
+            let x = x0 + ((f64::from(i) + 0.5) * scale).floor() as i64;
+            let y = y0 + ((f64::from(j) + 0.5) * scale).floor() as i64;
+            if x < 0 || y < 0 {
+                return fill.clone();
+            }
+            self.get(x as u32, y as u32)
+                .cloned()
+                .unwrap_or_else(|| fill.clone())
+        })
+    }
 }
 
 impl<T> Image<T> {

@@ -97,58 +97,105 @@ pub fn joint_pca(
                 .filter_map(|(i, _)| reference.feature_at(i)),
         )
         .collect();
-    let n = rows.len();
-    if n < 2 {
-        return Err(Features2dError::NotEnoughData(format!(
-            "PCA needs at least 2 foreground cells, got {n}"
-        )));
-    }
-    let dims = dims.clamp(1, c);
-    let mut mean = vec![0f32; c];
-    for r in &rows {
-        mean.iter_mut()
-            .zip(r.iter())
-            .for_each(|(m, v)| *m += v / n as f32);
-    }
-    // Centred data X (n x c).
-    let x = Mat::<f32>::from_fn(n, c, |i, j| rows[i][j] - mean[j]);
-    let v = top_components(&x, dims)?;
-    let mut basis = Mat::<f32>::zeros(c, dims);
-    for k in 0..dims {
-        // Fix the sign: the largest loading positive.
-        let (mut best, mut sign) = (0f32, 1f32);
-        for i in 0..c {
-            let val = v[(i, k)];
-            if val.abs() > best {
-                best = val.abs();
-                sign = val.signum();
+    let pca = Pca::fit(&rows, dims)?;
+    let project = |m: &FeatureMap| -> Result<FeatureMap, Features2dError> {
+        m.with_data(pca.dims(), pca.project(m.as_slice()))
+    };
+    Ok((project(target)?, project(reference)?))
+}
+
+/// A principal-component projection fitted on feature rows: the mean and
+/// the top `dims` directions, each with its largest loading positive (a
+/// deterministic sign). Used per (target, reference) pair for the 2D maps
+/// and for the 3D point features (appendix 1.2: 1024 → 64).
+#[derive(Debug, Clone)]
+pub struct Pca {
+    mean: Vec<f32>,
+    basis: Mat<f32>,
+}
+
+impl Pca {
+    /// Fits on `rows` (each of the same length `c`); `dims` is clamped to `c`.
+    ///
+    /// # Errors
+    /// [`Features2dError::NotEnoughData`] with fewer than 2 rows,
+    /// [`Features2dError::Mismatch`] for rows of different lengths,
+    /// [`Features2dError::Numerical`] if the eigensolver fails.
+    pub fn fit(rows: &[&[f32]], dims: usize) -> Result<Self, Features2dError> {
+        let n = rows.len();
+        if n < 2 {
+            return Err(Features2dError::NotEnoughData(format!(
+                "PCA needs at least 2 rows (foreground cells or points), got {n}"
+            )));
+        }
+        let c = rows[0].len();
+        if c == 0 || rows.iter().any(|r| r.len() != c) {
+            return Err(Features2dError::Mismatch(
+                "PCA rows must share one non-zero length".into(),
+            ));
+        }
+        let dims = dims.clamp(1, c);
+        let mut mean = vec![0f32; c];
+        for r in rows {
+            mean.iter_mut()
+                .zip(r.iter())
+                .for_each(|(m, v)| *m += v / n as f32);
+        }
+        // Centred data X (n x c).
+        let x = Mat::<f32>::from_fn(n, c, |i, j| rows[i][j] - mean[j]);
+        let v = top_components(&x, dims)?;
+        let mut basis = Mat::<f32>::zeros(c, dims);
+        for k in 0..dims {
+            // Fix the sign: the largest loading positive.
+            let (mut best, mut sign) = (0f32, 1f32);
+            for i in 0..c {
+                let val = v[(i, k)];
+                if val.abs() > best {
+                    best = val.abs();
+                    sign = val.signum();
+                }
+            }
+            for i in 0..c {
+                basis[(i, k)] = v[(i, k)] * sign;
             }
         }
-        for i in 0..c {
-            basis[(i, k)] = v[(i, k)] * sign;
-        }
+        Ok(Self { mean, basis })
     }
-    let project = |m: &FeatureMap| -> Result<FeatureMap, Features2dError> {
-        let cells = m.cells();
-        let xm = Mat::<f32>::from_fn(cells, c, |i, j| m.as_slice()[i * c + j] - mean[j]);
-        let mut y = Mat::<f32>::zeros(cells, dims);
+
+    /// Output dimensions.
+    pub fn dims(&self) -> usize {
+        self.basis.ncols()
+    }
+
+    /// Input dimensions.
+    pub fn channels(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Projects row-major rows (`data.len()` a multiple of
+    /// [`Pca::channels`]; a trailing partial row is ignored) and
+    /// L2-normalises each projected row.
+    pub fn project(&self, data: &[f32]) -> Vec<f32> {
+        let (c, dims) = (self.channels(), self.dims());
+        let rows = data.len() / c;
+        let xm = Mat::<f32>::from_fn(rows, c, |i, j| data[i * c + j] - self.mean[j]);
+        let mut y = Mat::<f32>::zeros(rows, dims);
         faer::linalg::matmul::matmul(
             y.as_mut(),
             Accum::Replace,
             xm.as_ref(),
-            basis.as_ref(),
+            self.basis.as_ref(),
             1.0,
             Par::Seq,
         );
-        let mut data = Vec::with_capacity(cells * dims);
-        for i in 0..cells {
+        let mut out = Vec::with_capacity(rows * dims);
+        for i in 0..rows {
             let row: Vec<f32> = (0..dims).map(|k| y[(i, k)]).collect();
             let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
-            data.extend(row.iter().map(|v| if norm > 0.0 { v / norm } else { 0.0 }));
+            out.extend(row.iter().map(|v| if norm > 0.0 { v / norm } else { 0.0 }));
         }
-        m.with_data(dims, data)
-    };
-    Ok((project(target)?, project(reference)?))
+        out
+    }
 }
 
 fn mul(a: faer::MatRef<'_, f32>, b: faer::MatRef<'_, f32>) -> Mat<f32> {

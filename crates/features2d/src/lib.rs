@@ -69,6 +69,6 @@ pub use dense::DenseDescriptor;
 pub use error::Features2dError;
 pub use extractor::{CropRect, FeatureExtractor, resample_crop};
 pub use feature_map::FeatureMap;
-pub use fusion::{fuse, joint_pca};
+pub use fusion::{Pca, fuse, joint_pca};
 #[cfg(feature = "onnx")]
-pub use onnx_vit::{OnnxVit, OnnxVitConfig};
+pub use onnx_vit::{OnnxVit, OnnxVitConfig, onnx_environment};

@@ -87,7 +87,11 @@ fn missing(what: &str, path: &Path) -> Features2dError {
 
 /// The process-wide ONNX Runtime environment: the library is loaded from the
 /// first path asked for (ONNX Runtime allows one environment per process).
-fn environment(runtime: &Path) -> Result<ort::environment::Environment, Features2dError> {
+/// Other ONNX backends (the 3D point networks) share it.
+///
+/// # Errors
+/// [`Features2dError::Onnx`] when the library cannot be loaded.
+pub fn onnx_environment(runtime: &Path) -> Result<ort::environment::Environment, Features2dError> {
     static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
     ENV.get_or_init(|| {
         ort::init_from(runtime)
@@ -122,7 +126,7 @@ impl OnnxVit {
         if !config.model.is_file() {
             return Err(missing("model", &config.model));
         }
-        let env = environment(&config.runtime)?;
+        let env = onnx_environment(&config.runtime)?;
         let err = |e: &dyn std::fmt::Display| {
             Features2dError::Onnx(format!("{}: {e}", config.model.display()))
         };

@@ -51,20 +51,8 @@ impl CompareTarget {
         let intrinsics = frame
             .intrinsics()
             .crop_resize(x0, y0, side, side, size, size)?;
-        let scale = f64::from(side) / f64::from(size);
-        let src = |i: u32, j: u32| -> Option<(u32, u32)> {
-            let x = x0 + ((f64::from(i) + 0.5) * scale).floor() as i64;
-            let y = y0 + ((f64::from(j) + 0.5) * scale).floor() as i64;
-            (x >= 0 && y >= 0).then_some((x as u32, y as u32))
-        };
-        let m = Mask::from_fn(size, size, |i, j| {
-            src(i, j).is_some_and(|(x, y)| mask.get(x, y).copied().unwrap_or(false))
-        });
-        let depth = DepthImage::from_fn(size, size, |i, j| {
-            src(i, j)
-                .and_then(|(x, y)| frame.depth().get(x, y).copied())
-                .unwrap_or(0.0)
-        });
+        let m = mask.resample_window(window, size, false);
+        let depth = frame.depth().resample_window(window, size, 0.0);
         Ok(Self {
             intrinsics,
             mask: m,
