@@ -5,7 +5,9 @@
 //! * `universal6d eval nocs`: every object of a NOCS/REAL275 split, with a
 //!   progress line and the Table-1 summary (trivial baseline first);
 //! * `universal6d bench synthetic`: generated scenes, the same table plus
-//!   time per object; `--ablation` adds the rows of the paper's Table 3;
+//!   time per object; `--ablation` adds the rows of the paper's Table 3
+//!   (1 vs 2 iterations, hypotheses, scaled ICP, refinement without `L_g`,
+//!   without deformation, with lifted 2D features, full);
 //! * `universal6d demo`: one generated scene end to end, per-object errors
 //!   and an overlay PNG with ground-truth (red) and estimated (green) boxes.
 //!
@@ -69,14 +71,34 @@ pub struct MethodArgs {
     /// Seed of RANSAC.
     #[arg(long, default_value_t = 0)]
     pub ransac_seed: u64,
+    /// Skip the refinement (paper 3.3): the coarse estimate only.
+    #[arg(long)]
+    pub no_refine: bool,
+    /// 3D features of the refinement's alignment loss L_g.
+    #[arg(long, value_enum, default_value_t = Align::Fpfh)]
+    pub align: Align,
+}
+
+/// Where the alignment loss' 3D features come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Align {
+    /// Fast Point Feature Histograms (classical; no DGCNN weights are available).
+    Fpfh,
+    /// The 2D features lifted onto the points.
+    Lifted2d,
+    /// No alignment loss.
+    None,
 }
 
 /// Settings of the commands that print a table.
 #[derive(Debug, Clone, Args)]
 pub struct TableArgs {
-    /// Also run the ablation rows (1 vs 2 iterations, with and without hypotheses).
+    /// Also run the ablation rows (1 vs 2 iterations, hypotheses, scaled ICP, refinement variants).
     #[arg(long)]
     pub ablation: bool,
+    /// Only the refinement's ablation rows (scaled ICP, w/o L_g, w/o deformation, lifted 2D features).
+    #[arg(long, conflicts_with = "ablation")]
+    pub refine_ablation: bool,
     /// Write `gt.json` and one `<id>.json` per object (estimates of the main row) into this folder.
     #[arg(long)]
     pub output: Option<PathBuf>,

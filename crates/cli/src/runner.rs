@@ -12,13 +12,16 @@ use universal6d_eval::{
     AccuracyTable, COLUMNS, IouMode, NocsDataset, ObjectPose, ObjectResult, trivial_baseline,
 };
 use universal6d_features2d::{DenseDescriptor, FeatureExtractor};
+use universal6d_features3d::Fpfh;
 use universal6d_pipeline::{
-    Estimator, EstimatorConfig, HypothesisConfig, PoseEstimate, ReferenceModel, Timings,
+    AlignSource, Estimator, EstimatorConfig, HypothesisConfig, PoseEstimate, ReferenceModel,
+    RefinementSetup, Timings,
 };
+use universal6d_refine::{RefineTarget, icp_refine};
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
 use crate::records::{EstimateRecord, GtRecord, file_stem, write_json};
-use crate::{CliError, Features, MethodArgs, TableArgs, overlay};
+use crate::{Align, CliError, Features, MethodArgs, TableArgs, overlay};
 
 const PROVISION: &str =
     "cargo run --release -p universal6d-features2d --bin universal6d-models -- fetch";
@@ -70,6 +73,7 @@ fn estimator(
     m: &MethodArgs,
     iterations: usize,
     hypotheses: bool,
+    refine: Option<RefinementSetup>,
 ) -> Result<Estimator, CliError> {
     let mut config = EstimatorConfig {
         iterations,
@@ -81,10 +85,11 @@ fn estimator(
         ..EstimatorConfig::default()
     };
     config.ransac.seed = m.ransac_seed;
-    Ok(Estimator::builder()
-        .extractor(ex.clone())
-        .config(config)
-        .build()?)
+    let mut b = Estimator::builder().extractor(ex.clone()).config(config);
+    if let Some(r) = refine {
+        b = b.refinement(r);
+    }
+    Ok(b.build()?)
 }
 
 /// A reference mesh normalised to the NOCS frame (centred, unit diagonal).
@@ -96,10 +101,19 @@ fn load_reference(path: &Path) -> Result<Mesh, CliError> {
         .0)
 }
 
+/// What a row adds on top of the main coarse estimate.
+enum Post {
+    /// The refinement (paper 3.3) with these settings.
+    Refine(Box<RefinementSetup>),
+    /// The classical scaled-ICP baseline (20 iterations).
+    Icp,
+}
+
 /// One configuration of the method and what it produced.
 struct Row {
     label: String,
     estimator: Estimator,
+    post: Option<Post>,
     references: BTreeMap<String, ReferenceModel>,
     results: Vec<ObjectResult>,
     timings: Vec<Timings>,
@@ -108,10 +122,11 @@ struct Row {
 }
 
 impl Row {
-    fn new(label: String, estimator: Estimator) -> Self {
+    fn new(label: String, estimator: Estimator, post: Option<Post>) -> Self {
         Self {
             label,
             estimator,
+            post,
             references: BTreeMap::new(),
             results: Vec::new(),
             timings: Vec::new(),
@@ -120,42 +135,81 @@ impl Row {
         }
     }
 
-    /// Estimates one object (the reference of its category built on first use).
-    fn run(
+    /// Builds the reference model of a category on first use.
+    fn ensure_reference(
         &mut self,
+        category: &Category,
+        load: &dyn Fn(&Category) -> Result<Mesh, CliError>,
+    ) -> Result<(), CliError> {
+        let key = category.name().to_string();
+        if !self.references.contains_key(&key) {
+            let model = self
+                .estimator
+                .reference(load(category)?, category.clone())?;
+            self.references.insert(key, model);
+        }
+        Ok(())
+    }
+
+    /// This row's estimate of one object; `coarse` is the main coarse
+    /// row's estimate (for the rows built on it).
+    fn estimate(
+        &self,
         frame: &RgbdFrame,
         mask: &Mask,
-        gt: &ObjectPose,
-        reference: &dyn Fn(&Category) -> Result<Mesh, CliError>,
-        id: &str,
-    ) -> Result<Option<PoseEstimate>, CliError> {
-        self.ids.push(id.to_string());
-        let key = gt.category.name().to_string();
-        if !self.references.contains_key(&key) {
-            let mesh = reference(&gt.category)?;
-            let model = self.estimator.reference(mesh, gt.category.clone())?;
-            self.references.insert(key.clone(), model);
-        }
-        let Some(model) = self.references.get(&key) else {
-            return Ok(None);
+        category: &Category,
+        coarse: Option<&PoseEstimate>,
+    ) -> Result<PoseEstimate, CliError> {
+        let model = self
+            .references
+            .get(category.name())
+            .ok_or_else(|| CliError(format!("no reference model for {category}")))?;
+        let Some(post) = &self.post else {
+            return Ok(self.estimator.estimate(frame, mask, model)?);
         };
-        match self.estimator.estimate(frame, mask, model) {
+        let coarse = coarse.ok_or_else(|| CliError("the coarse estimate failed".into()))?;
+        match post {
+            Post::Refine(setup) => Ok(self.estimator.refine(frame, mask, model, coarse, setup)?),
+            Post::Icp => {
+                let start = Instant::now();
+                let target = RefineTarget::from_frame(frame, mask, 64, 500)
+                    .map_err(|e| CliError(e.to_string()))?;
+                let pose = icp_refine(&model.mesh, &coarse.pose, &target, 20)
+                    .map_err(|e| CliError(e.to_string()))?;
+                let mut out = coarse.clone();
+                out.pose = pose;
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                out.timings.refine_ms += ms;
+                out.timings.total_ms += ms;
+                Ok(out)
+            }
+        }
+    }
+
+    /// Records one estimate (a failure counts as a miss in every column).
+    fn record(
+        &mut self,
+        id: &str,
+        gt: &ObjectPose,
+        e: Result<PoseEstimate, CliError>,
+    ) -> Option<PoseEstimate> {
+        self.ids.push(id.to_string());
+        match e {
             Ok(e) => {
                 let est = ObjectPose::new(gt.category.clone(), e.pose, e.extents);
                 self.results
                     .push(ObjectResult::new(gt, &est, IouMode::Corrected));
                 self.timings.push(e.timings);
-                Ok(Some(e))
+                Some(e)
             }
             Err(err) => {
-                // A failed estimate counts as a miss in every column.
                 eprintln!(
-                    "\nwarning: {} failed on a {}: {err}",
-                    self.label, gt.category
+                    "\nwarning: {} failed on a {}: {}",
+                    self.label, gt.category, err.0
                 );
                 self.failures += 1;
                 self.results.push(miss(gt));
-                Ok(None)
+                None
             }
         }
     }
@@ -170,31 +224,95 @@ fn miss(gt: &ObjectPose) -> ObjectResult {
     }
 }
 
+/// The refinement settings of the command line.
+fn refinement(m: &MethodArgs) -> Option<RefinementSetup> {
+    if m.no_refine {
+        return None;
+    }
+    Some(RefinementSetup {
+        align: match m.align {
+            Align::Fpfh => AlignSource::Fpfh(Fpfh::default()),
+            Align::Lifted2d => AlignSource::Lifted2d,
+            Align::None => AlignSource::None,
+        },
+        ..RefinementSetup::default()
+    })
+}
+
+/// The rows: the main coarse configuration first, then (with `ablation`)
+/// the other coarse configurations, then the rows built on the main coarse
+/// estimate (scaled ICP and the refinement variants). Returns the rows and
+/// the index of the main row (the full method).
 fn rows(
     ex: &Arc<dyn FeatureExtractor>,
     label: &str,
     m: &MethodArgs,
-    ablation: bool,
-) -> Result<Vec<Row>, CliError> {
+    table: &TableArgs,
+) -> Result<(Vec<Row>, usize), CliError> {
     let main = (m.iterations, !m.no_hypotheses);
     let mut configs = vec![main];
-    if ablation {
+    if table.ablation {
         for c in [(1, false), (2, false), (1, true), (2, true)] {
             if !configs.contains(&c) {
                 configs.push(c);
             }
         }
     }
-    configs
+    let name = |(it, hyp): (usize, bool)| {
+        format!(
+            "{label}, {it} it.{}",
+            if hyp { " + hypotheses" } else { "" }
+        )
+    };
+    let mut rows = configs
         .into_iter()
-        .map(|(it, hyp)| {
-            let name = format!(
-                "{label}, {it} it.{}",
-                if hyp { " + hypotheses" } else { "" }
-            );
-            Ok(Row::new(name, estimator(ex, m, it, hyp)?))
-        })
-        .collect()
+        .map(|c| Ok(Row::new(name(c), estimator(ex, m, c.0, c.1, None)?, None)))
+        .collect::<Result<Vec<_>, CliError>>()?;
+    let base = name(main);
+    let mut post: Vec<(String, Post)> = Vec::new();
+    if table.ablation || table.refine_ablation {
+        post.push((format!("{base} + scaled ICP"), Post::Icp));
+        let full = RefinementSetup::default();
+        let mut no_align = full.clone();
+        no_align.align = AlignSource::None;
+        post.push((
+            format!("{base} + refinement w/o L_g"),
+            Post::Refine(Box::new(no_align)),
+        ));
+        let mut no_deform = full.clone();
+        no_deform.config.deform = false;
+        post.push((
+            format!("{base} + refinement w/o deformation"),
+            Post::Refine(Box::new(no_deform)),
+        ));
+        let mut lifted = full.clone();
+        lifted.align = AlignSource::Lifted2d;
+        post.push((
+            format!("{base} + refinement, L_g on lifted 2D features"),
+            Post::Refine(Box::new(lifted)),
+        ));
+    }
+    let mut main_row = 0;
+    if let Some(setup) = refinement(m) {
+        let what = match setup.align {
+            AlignSource::Lifted2d => "L_g on lifted 2D features",
+            AlignSource::None => "w/o L_g",
+            _ => "L_g on FPFH",
+        };
+        post.push((
+            format!("{base} + refinement ({what}), full"),
+            Post::Refine(Box::new(setup)),
+        ));
+        main_row = rows.len() + post.len() - 1;
+    }
+    for (label, p) in post {
+        rows.push(Row::new(
+            label,
+            estimator(ex, m, main.0, main.1, None)?,
+            Some(p),
+        ));
+    }
+    Ok((rows, main_row))
 }
 
 /// Prints a progress line (rewritten in place on a terminal, every 10 % otherwise).
@@ -253,7 +371,7 @@ fn fmt_row(label: &str, table: &AccuracyTable, extra: &str) -> String {
     )
 }
 
-fn summary(baseline: &[ObjectResult], rows: &[Row]) -> String {
+fn summary(baseline: &[ObjectResult], rows: &[Row], main_row: usize) -> String {
     let mut s = format!(
         "| method | n | {} | failed | features ms | other ms |\n|---|---|{}---|---|---|\n",
         COLUMNS.join(" | "),
@@ -275,7 +393,7 @@ fn summary(baseline: &[ObjectResult], rows: &[Row]) -> String {
         );
     }
     s += &format!("\n(mean over categories; {})\n", IouMode::Corrected);
-    if let Some(main) = rows.first() {
+    if let Some(main) = rows.get(main_row) {
         let n = main.timings.len().max(1) as f64;
         let mean = |g: fn(&Timings) -> f64| main.timings.iter().map(g).sum::<f64>() / n;
         s += &format!(
@@ -284,7 +402,7 @@ fn summary(baseline: &[ObjectResult], rows: &[Row]) -> String {
             AccuracyTable::new(&main.results, IouMode::Corrected).to_markdown("category")
         );
         s += &format!(
-            "\ntime per object ({}): total {:.0} ms = features {:.0} + render {:.0} + correspond {:.0} + ransac {:.0} + scoring {:.0} (+ rest); non-network share {:.1} %\n",
+            "\ntime per object ({}): total {:.0} ms = features {:.0} + render {:.0} + correspond {:.0} + ransac {:.0} + scoring {:.0} + refine {:.0} (+ rest); non-network share {:.1} %\n",
             main.label,
             mean(|t| t.total_ms),
             mean(|t| t.features_ms),
@@ -292,6 +410,7 @@ fn summary(baseline: &[ObjectResult], rows: &[Row]) -> String {
             mean(|t| t.correspond_ms),
             mean(|t| t.ransac_ms),
             mean(|t| t.scoring_ms),
+            mean(|t| t.refine_ms),
             100.0 * mean(Timings::other_ms) / mean(|t| t.total_ms).max(1e-9),
         );
     }
@@ -365,7 +484,7 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
         .parse()
         .unwrap_or(Category::Other(a.category.clone()));
     let (ex, _) = backend(m.features)?;
-    let est = estimator(&ex, m, m.iterations, !m.no_hypotheses)?;
+    let est = estimator(&ex, m, m.iterations, !m.no_hypotheses, refinement(m))?;
     let reference = est.reference(load_reference(&a.reference)?, category.clone())?;
     let e = est.estimate(&frame, &mask, &reference)?;
     write_json(&a.output, &EstimateRecord::new("", category.name(), &e))?;
@@ -395,6 +514,7 @@ fn reference_dir_loader(dir: &Path) -> impl Fn(&Category) -> Result<Mesh, CliErr
 /// What a table-printing command accumulates over its objects.
 struct Evaluation<'a> {
     rows: Vec<Row>,
+    main_row: usize,
     baseline: Vec<ObjectResult>,
     gts: Vec<GtRecord>,
     table: &'a TableArgs,
@@ -403,8 +523,10 @@ struct Evaluation<'a> {
 impl<'a> Evaluation<'a> {
     fn new(m: &MethodArgs, table: &'a TableArgs) -> Result<Self, CliError> {
         let (ex, label) = backend(m.features)?;
+        let (rows, main_row) = rows(&ex, label, m, table)?;
         Ok(Self {
-            rows: rows(&ex, label, m, table.ablation)?,
+            rows,
+            main_row,
             baseline: Vec::new(),
             gts: Vec::new(),
             table,
@@ -428,11 +550,17 @@ impl<'a> Evaluation<'a> {
             });
         self.gts
             .push(GtRecord::new(id, gt.category.name(), &gt.pose, &gt.extents));
+        let mut coarse: Option<PoseEstimate> = None;
         for (ri, row) in self.rows.iter_mut().enumerate() {
-            let e = row.run(frame, mask, gt, reference, id)?;
-            if let (0, Some(dir), Some(e)) = (ri, &self.table.output, e) {
-                let record = EstimateRecord::new(id, gt.category.name(), &e);
+            row.ensure_reference(&gt.category, reference)?;
+            let result = row.estimate(frame, mask, &gt.category, coarse.as_ref());
+            let e = row.record(id, gt, result);
+            if let (true, Some(dir), Some(e)) = (ri == self.main_row, &self.table.output, &e) {
+                let record = EstimateRecord::new(id, gt.category.name(), e);
                 write_json(&dir.join(format!("{}.json", file_stem(id))), &record)?;
+            }
+            if ri == 0 {
+                coarse = e;
             }
         }
         Ok(())
@@ -446,9 +574,9 @@ impl<'a> Evaluation<'a> {
             write_json(&dir.join("gt.json"), &self.gts)?;
         }
         println!("{header}, {} objects\n", self.baseline.len());
-        print!("{}", summary(&self.baseline, &self.rows));
+        print!("{}", summary(&self.baseline, &self.rows, self.main_row));
         if self.table.per_object {
-            print!("{}", per_object_lines(&self.rows));
+            print!("{}", per_object_lines(&self.rows[self.main_row]));
         }
         Ok(())
     }
@@ -483,11 +611,8 @@ pub fn eval_nocs(
     ev.finish(&format!("NOCS {split} ({} frames)", ds.len()))
 }
 
-/// Per-object errors of the first (main) row.
-fn per_object_lines(rows: &[Row]) -> String {
-    let Some(main) = rows.first() else {
-        return String::new();
-    };
+/// Per-object errors of the main row.
+fn per_object_lines(main: &Row) -> String {
     let mut s = format!("\nper object ({}):\n", main.label);
     for (id, r) in main.ids.iter().zip(&main.results) {
         s += &format!(
@@ -540,7 +665,7 @@ pub fn bench_synthetic(
 /// `universal6d demo`.
 pub fn demo(seed: u64, m: &MethodArgs, output: &Path) -> Result<(), CliError> {
     let (ex, label) = backend(m.features)?;
-    let est = estimator(&ex, m, m.iterations, !m.no_hypotheses)?;
+    let est = estimator(&ex, m, m.iterations, !m.no_hypotheses, refinement(m))?;
     let scene = generate(seed, &SceneConfig::default())?;
     println!(
         "demo: generated scene {seed} ({} objects, camera elevation {:.0} deg, roll {:.0} deg), features: {label}",

@@ -14,7 +14,7 @@ use universal6d_render::{
 };
 
 use crate::compare::{CompareScore, CompareTarget};
-use crate::{EstimatorConfig, PipelineError};
+use crate::{EstimatorConfig, PipelineError, RefinementDiagnostics, RefinementSetup};
 
 /// What does not depend on the frame: the reference mesh, its canonical
 /// views, their renderings and features. Build once per (mesh, estimator)
@@ -91,6 +91,8 @@ pub struct Timings {
     pub ransac_ms: f64,
     /// Render-and-compare scoring of the hypotheses.
     pub scoring_ms: f64,
+    /// The refinement (paper 3.3), its feature extraction excluded.
+    pub refine_ms: f64,
     /// Wall time of the whole estimate.
     pub total_ms: f64,
 }
@@ -121,6 +123,8 @@ pub struct PoseEstimate {
     pub chosen: usize,
     /// Per-stage timings.
     pub timings: Timings,
+    /// The refinement's diagnostics (`None` for a coarse-only estimate).
+    pub refinement: Option<RefinementDiagnostics>,
 }
 
 /// Builds an [`Estimator`]: feature backends (fused with weights when
@@ -131,6 +135,7 @@ pub struct EstimatorBuilder {
     extractors: Vec<(Arc<dyn FeatureExtractor>, f32)>,
     renderer: Option<Arc<dyn Renderer>>,
     config: EstimatorConfig,
+    refinement: Option<RefinementSetup>,
 }
 
 impl std::fmt::Debug for EstimatorBuilder {
@@ -179,6 +184,12 @@ impl EstimatorBuilder {
         self
     }
 
+    /// Adds the refinement stage (paper 3.3) after the coarse estimate.
+    pub fn refinement(mut self, setup: RefinementSetup) -> Self {
+        self.refinement = Some(setup);
+        self
+    }
+
     /// The estimator.
     ///
     /// # Errors
@@ -201,12 +212,16 @@ impl EstimatorBuilder {
             });
         }
         self.config.validate()?;
+        if let Some(r) = &self.refinement {
+            universal6d_refine::Refiner::new(r.config)?;
+        }
         Ok(Estimator {
             extractors: self.extractors,
             renderer: self
                 .renderer
                 .unwrap_or_else(|| Arc::new(CpuRasterizer::default())),
             config: self.config,
+            refinement: self.refinement,
         })
     }
 }
@@ -214,8 +229,9 @@ impl EstimatorBuilder {
 /// The estimator: feature backends, a renderer and the settings.
 pub struct Estimator {
     extractors: Vec<(Arc<dyn FeatureExtractor>, f32)>,
-    renderer: Arc<dyn Renderer>,
-    config: EstimatorConfig,
+    pub(crate) renderer: Arc<dyn Renderer>,
+    pub(crate) config: EstimatorConfig,
+    refinement: Option<RefinementSetup>,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -254,6 +270,7 @@ impl Estimator {
             extractors: vec![(extractor, 1.0)],
             renderer: Arc::new(CpuRasterizer::default()),
             config: EstimatorConfig::default(),
+            refinement: None,
         }
     }
 
@@ -282,7 +299,7 @@ impl Estimator {
     }
 
     /// Features of a batch of images from every backend, fused when several.
-    fn extract(
+    pub(crate) fn extract(
         &self,
         inputs: &[(&RgbImage, Option<CropRect>)],
     ) -> Result<Vec<FeatureMap>, PipelineError> {
@@ -380,13 +397,31 @@ impl Estimator {
         }))
     }
 
-    /// Estimates the pose and size of the object under `mask` in `frame`.
+    /// Estimates the pose and size of the object under `mask` in `frame`:
+    /// the coarse stage, then the refinement when the builder added one.
     /// Deterministic: the same inputs give bit-identical poses.
     ///
     /// # Errors
     /// [`PipelineError::EmptyMask`], [`PipelineError::NoPose`] when no view
     /// yields a pose, and the errors of the stages.
     pub fn estimate(
+        &self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        reference: &ReferenceModel,
+    ) -> Result<PoseEstimate, PipelineError> {
+        let coarse = self.estimate_coarse(frame, mask, reference)?;
+        match &self.refinement {
+            Some(setup) => self.refine(frame, mask, reference, &coarse, setup),
+            None => Ok(coarse),
+        }
+    }
+
+    /// The coarse stage only (paper 3.2), whatever the builder added.
+    ///
+    /// # Errors
+    /// As [`Estimator::estimate`].
+    pub fn estimate_coarse(
         &self,
         frame: &RgbdFrame,
         mask: &Mask,
@@ -569,6 +604,7 @@ impl Estimator {
             hypotheses: scored,
             chosen,
             timings,
+            refinement: None,
         })
     }
 

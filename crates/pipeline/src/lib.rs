@@ -21,7 +21,10 @@
 //!    score wins. With hypotheses off, the most confident view wins, as in
 //!    the paper.
 //!
-//! The refinement of 3.3 plugs in after this stage (its own crate, to come).
+//! 5. optionally the refinement of 3.3 ([`EstimatorBuilder::refinement`],
+//!    [`Estimator::refine`]): Adam on pose, per-axis scale and deformation
+//!    (crate `universal6d-refine`), with 3D features for the alignment loss
+//!    from FPFH, a point network or the lifted 2D features ([`AlignSource`]).
 //!
 //! ```no_run
 //! use std::sync::Arc;
@@ -48,12 +51,15 @@
 
 mod compare;
 mod estimator;
+mod refinement;
 
 pub use compare::CompareScore;
 pub use estimator::{
     Estimator, EstimatorBuilder, Hypothesis, HypothesisSource, PoseEstimate, ReferenceModel,
     Timings, ViewDiagnostics,
 };
+pub use refinement::{AlignSource, RefinementDiagnostics, RefinementSetup};
+pub use universal6d_refine::{LossWeights, RefineConfig};
 
 use universal6d_registration::{RansacConfig, Threshold};
 
@@ -95,6 +101,12 @@ pub enum PipelineError {
     /// Core errors (sizes, intrinsics).
     #[error(transparent)]
     Core(#[from] universal6d_core::CoreError),
+    /// Refinement errors.
+    #[error(transparent)]
+    Refine(#[from] universal6d_refine::RefineError),
+    /// 3D feature errors.
+    #[error(transparent)]
+    Features3d(#[from] universal6d_features3d::Features3dError),
 }
 
 /// Pose hypotheses and their render-and-compare scoring (not in the paper).

@@ -165,3 +165,61 @@ fn two_fused_backends_run() {
         .unwrap();
     assert!(est.estimate(&scene.frame, &o.mask, &r).is_ok());
 }
+
+#[test]
+fn refinement_stage_runs_deterministically_with_every_feature_source() {
+    use universal6d_features3d::Fpfh;
+    use universal6d_pipeline::{AlignSource, RefinementSetup};
+    let scene = generate(11, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[0];
+    let est = Estimator::builder()
+        .extractor(Arc::new(DenseDescriptor::default()))
+        .refinement(RefinementSetup::default())
+        .build()
+        .unwrap();
+    let r = est
+        .reference(
+            reference_instance(&o.category, 0).unwrap(),
+            o.category.clone(),
+        )
+        .unwrap();
+    let a = est.estimate(&scene.frame, &o.mask, &r).unwrap();
+    let b = est.estimate(&scene.frame, &o.mask, &r).unwrap();
+    assert_eq!(a.pose, b.pose);
+    assert_eq!(a.extents, b.extents);
+    let d = a.refinement.as_ref().unwrap();
+    assert!(d.steps >= 1 && d.steps <= 80);
+    assert!(
+        d.losses.last().unwrap() < d.losses.first().unwrap(),
+        "{:?}",
+        d.losses
+    );
+    assert!(a.timings.refine_ms > 0.0);
+    // The coarse estimate is what the refinement started from.
+    let coarse = est.estimate_coarse(&scene.frame, &o.mask, &r).unwrap();
+    assert!(coarse.refinement.is_none());
+    assert_eq!(coarse.hypotheses, a.hypotheses);
+    for align in [
+        AlignSource::None,
+        AlignSource::Lifted2d,
+        AlignSource::Fpfh(Fpfh::default()),
+    ] {
+        let setup = RefinementSetup {
+            align,
+            ..RefinementSetup::default()
+        };
+        let x = est
+            .refine(&scene.frame, &o.mask, &r, &coarse, &setup)
+            .unwrap();
+        assert!(x.refinement.is_some());
+    }
+    // Invalid refinement settings are a build error.
+    let mut bad = RefinementSetup::default();
+    bad.config.lr_rotation = f64::NAN;
+    let e = Estimator::builder()
+        .extractor(Arc::new(DenseDescriptor::default()))
+        .refinement(bad)
+        .build()
+        .unwrap_err();
+    assert!(e.to_string().contains("lr_rotation"), "{e}");
+}

@@ -14,8 +14,7 @@ use crate::{RefineError, RefineTarget, visible_vertices};
 /// `iterations` rounds (e.g. 20), stopping early when the pose stops moving.
 ///
 /// # Errors
-/// [`RefineError::NoTarget`] without target points; Umeyama errors for
-/// degenerate pairs.
+/// [`RefineError::NoTarget`] without target points, rendering errors.
 pub fn icp_refine(
     mesh: &Mesh,
     coarse: &Sim3,
@@ -62,7 +61,11 @@ pub fn icp_refine(
         if src.len() < 3 {
             break;
         }
-        let next = umeyama(&src, &dst, None)?;
+        // A degenerate refit (coincident pairs) ends the iterations at the
+        // last good pose rather than failing the baseline.
+        let Ok(next) = umeyama(&src, &dst, None) else {
+            break;
+        };
         let moved = (next.translation - pose.translation).norm()
             + pose.rotation_angle_rad(&next) * pose.scale;
         pose = next;

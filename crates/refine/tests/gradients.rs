@@ -194,14 +194,16 @@ fn total_gradient_matches_finite_differences_for_every_parameter() {
     .unwrap();
     let k = Intrinsics::new(300.0, 300.0, 48.0, 48.0, 96, 96).unwrap();
     let mut r = rng(7);
+    // Target points near every 4th posed vertex (a few millimetres off):
+    // nearest neighbours are unique, so the Chamfer term is smooth here
+    // (it has kinks where an assignment switches).
     let target = RefineTarget {
-        points: (0..60)
-            .map(|_| {
-                Point3::new(
-                    r.random_range(-0.06..0.06),
-                    r.random_range(-0.06..0.06),
-                    r.random_range(0.55..0.62),
-                )
+        points: mesh
+            .positions
+            .iter()
+            .step_by(4)
+            .map(|v| {
+                coarse.apply(&v.cast()) + Vector3::from_fn(|_, _| r.random_range(-0.003..0.003))
             })
             .collect(),
         intrinsics: k,
