@@ -202,8 +202,15 @@ impl SoftSilhouette {
                 let mut entries = Vec::new();
                 for (i, list) in cand.iter_mut().enumerate() {
                     // Nearest first; ties by triangle id (deterministic).
-                    list.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-                    list.truncate(k);
+                    // Select the k best before sorting: long lists (several
+                    // overlapping surfaces) need only their top k ordered.
+                    let order =
+                        |a: &(u32, f64), b: &(u32, f64)| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0));
+                    if list.len() > k {
+                        list.select_nth_unstable_by(k - 1, order);
+                        list.truncate(k);
+                    }
+                    list.sort_by(order);
                     let keep: f64 = list.iter().map(|(_, d)| 1.0 - d).product();
                     cov[i] = 1.0 - keep;
                     counts[i] = list.len() as u32;
