@@ -109,11 +109,12 @@ enum Post {
     Icp,
 }
 
-/// One configuration of the method and what it produced.
+/// One configuration of the method and what it produced. A coarse row owns
+/// an estimator and its reference models; a row built on the main coarse
+/// estimate (`Post`) uses the main row's, which are the same.
 struct Row {
     label: String,
-    estimator: Estimator,
-    post: Option<Post>,
+    kind: Kind,
     references: BTreeMap<String, ReferenceModel>,
     results: Vec<ObjectResult>,
     timings: Vec<Timings>,
@@ -121,12 +122,17 @@ struct Row {
     ids: Vec<String>,
 }
 
+/// A coarse configuration, or a step on top of the main coarse estimate.
+enum Kind {
+    Coarse(Box<Estimator>),
+    Post(Post),
+}
+
 impl Row {
-    fn new(label: String, estimator: Estimator, post: Option<Post>) -> Self {
+    fn new(label: String, kind: Kind) -> Self {
         Self {
             label,
-            estimator,
-            post,
+            kind,
             references: BTreeMap::new(),
             results: Vec::new(),
             timings: Vec::new(),
@@ -135,41 +141,51 @@ impl Row {
         }
     }
 
-    /// Builds the reference model of a category on first use.
+    /// Builds the reference model of a category on first use (coarse rows).
     fn ensure_reference(
         &mut self,
         category: &Category,
         load: &dyn Fn(&Category) -> Result<Mesh, CliError>,
     ) -> Result<(), CliError> {
         let key = category.name().to_string();
-        if !self.references.contains_key(&key) {
-            let model = self
-                .estimator
-                .reference(load(category)?, category.clone())?;
+        if let Kind::Coarse(estimator) = &self.kind
+            && !self.references.contains_key(&key)
+        {
+            let model = estimator.reference(load(category)?, category.clone())?;
             self.references.insert(key, model);
         }
         Ok(())
     }
 
-    /// This row's estimate of one object; `coarse` is the main coarse
-    /// row's estimate (for the rows built on it).
+    /// The estimator and reference model of a coarse row.
+    fn model(&self, category: &Category) -> Result<(&Estimator, &ReferenceModel), CliError> {
+        match (&self.kind, self.references.get(category.name())) {
+            (Kind::Coarse(e), Some(model)) => Ok((e, model)),
+            _ => Err(CliError(format!("no reference model for {category}"))),
+        }
+    }
+
+    /// This row's estimate of one object. `main` is the main coarse row
+    /// and `coarse` its estimate (for the rows built on it).
     fn estimate(
         &self,
+        main: &Row,
         frame: &RgbdFrame,
         mask: &Mask,
         category: &Category,
         coarse: Option<&PoseEstimate>,
     ) -> Result<PoseEstimate, CliError> {
-        let model = self
-            .references
-            .get(category.name())
-            .ok_or_else(|| CliError(format!("no reference model for {category}")))?;
-        let Some(post) = &self.post else {
-            return Ok(self.estimator.estimate(frame, mask, model)?);
+        let post = match &self.kind {
+            Kind::Coarse(_) => {
+                let (estimator, model) = self.model(category)?;
+                return Ok(estimator.estimate(frame, mask, model)?);
+            }
+            Kind::Post(post) => post,
         };
+        let (estimator, model) = main.model(category)?;
         let coarse = coarse.ok_or_else(|| CliError("the coarse estimate failed".into()))?;
         match post {
-            Post::Refine(setup) => Ok(self.estimator.refine(frame, mask, model, coarse, setup)?),
+            Post::Refine(setup) => Ok(estimator.refine(frame, mask, model, coarse, setup)?),
             Post::Icp => {
                 let start = Instant::now();
                 let target = RefineTarget::from_frame(frame, mask, 64, 500)
@@ -266,7 +282,10 @@ fn rows(
     };
     let mut rows = configs
         .into_iter()
-        .map(|c| Ok(Row::new(name(c), estimator(ex, m, c.0, c.1, None)?, None)))
+        .map(|c| {
+            let e = estimator(ex, m, c.0, c.1, None)?;
+            Ok(Row::new(name(c), Kind::Coarse(Box::new(e))))
+        })
         .collect::<Result<Vec<_>, CliError>>()?;
     let base = name(main);
     let mut post: Vec<(String, Post)> = Vec::new();
@@ -306,11 +325,7 @@ fn rows(
         main_row = rows.len() + post.len() - 1;
     }
     for (label, p) in post {
-        rows.push(Row::new(
-            label,
-            estimator(ex, m, main.0, main.1, None)?,
-            Some(p),
-        ));
+        rows.push(Row::new(label, Kind::Post(p)));
     }
     Ok((rows, main_row))
 }
@@ -551,10 +566,11 @@ impl<'a> Evaluation<'a> {
         self.gts
             .push(GtRecord::new(id, gt.category.name(), &gt.pose, &gt.extents));
         let mut coarse: Option<PoseEstimate> = None;
-        for (ri, row) in self.rows.iter_mut().enumerate() {
-            row.ensure_reference(&gt.category, reference)?;
-            let result = row.estimate(frame, mask, &gt.category, coarse.as_ref());
-            let e = row.record(id, gt, result);
+        for ri in 0..self.rows.len() {
+            self.rows[ri].ensure_reference(&gt.category, reference)?;
+            let (main, row) = (&self.rows[0], &self.rows[ri]);
+            let result = row.estimate(main, frame, mask, &gt.category, coarse.as_ref());
+            let e = self.rows[ri].record(id, gt, result);
             if let (true, Some(dir), Some(e)) = (ri == self.main_row, &self.table.output, &e) {
                 let record = EstimateRecord::new(id, gt.category.name(), e);
                 write_json(&dir.join(format!("{}.json", file_stem(id))), &record)?;

@@ -190,12 +190,7 @@ impl PointFeatureExtractor for Fpfh {
             )));
         }
         let index = PointIndex::new(points);
-        let lo = points
-            .iter()
-            .fold(Vector3::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
-        let hi = points
-            .iter()
-            .fold(Vector3::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+        let (lo, hi) = crate::bounds(points);
         let diagonal = (hi - lo).norm();
         let radius = self.radius * diagonal.max(1e-9);
         let estimated;

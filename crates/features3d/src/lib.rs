@@ -176,6 +176,17 @@ pub(crate) fn check_points(
     Ok(())
 }
 
+/// Per-axis minimum and maximum of `points` (infinite for none).
+pub(crate) fn bounds(points: &[Point3<f64>]) -> (Vector3<f64>, Vector3<f64>) {
+    points.iter().fold(
+        (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+    )
+}
+
 /// Joint PCA of two feature sets to `dims` (fitted on both, rows
 /// L2-normalised), for features wider than `dims`; narrower ones are
 /// returned unchanged.

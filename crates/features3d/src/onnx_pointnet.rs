@@ -138,12 +138,7 @@ impl PointFeatureExtractor for OnnxPointNet {
     ) -> Result<PointFeatures, Features3dError> {
         crate::check_points(points, normals)?;
         let n = points.len();
-        let lo = points
-            .iter()
-            .fold(Vector3::repeat(f64::INFINITY), |a, p| a.inf(&p.coords));
-        let hi = points
-            .iter()
-            .fold(Vector3::repeat(f64::NEG_INFINITY), |a, p| a.sup(&p.coords));
+        let (lo, hi) = crate::bounds(points);
         let (c, d) = ((lo + hi) / 2.0, (hi - lo).norm().max(1e-12));
         let norm: Vec<[f32; 3]> = points
             .iter()

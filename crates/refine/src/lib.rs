@@ -295,7 +295,7 @@ impl Refiner {
             if step % cfg.pair_every == 0 {
                 visible = problem.visibility(&params)?;
                 if cfg.use_align {
-                    pairs = problem.pairs(&params, features, cfg);
+                    pairs = problem.pairs(&params, features);
                 }
             }
             let (terms, grad) = problem.evaluate(&params, &pairs, &visible, true)?;

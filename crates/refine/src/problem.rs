@@ -303,12 +303,7 @@ impl Problem {
     /// `L_g` pairs at `x`: for each target point, among its
     /// `pair_candidates` nearest posed vertices, the one with the highest
     /// feature cosine, kept when above `β_g`.
-    pub fn pairs(
-        &self,
-        x: &Params,
-        features: Option<&AlignFeatures>,
-        _config: &RefineConfig,
-    ) -> Vec<(usize, Point3<f64>)> {
+    pub fn pairs(&self, x: &Params, features: Option<&AlignFeatures>) -> Vec<(usize, Point3<f64>)> {
         let Some(f) = features else {
             return Vec::new();
         };
