@@ -46,6 +46,7 @@ mod image;
 pub mod io;
 mod mesh;
 mod pointcloud;
+mod roll;
 mod sim3;
 
 pub use bbox::Aabb;
@@ -55,6 +56,7 @@ pub use error::CoreError;
 pub use image::{DepthImage, Image, Mask, RgbImage, RgbdFrame};
 pub use mesh::Mesh;
 pub use pointcloud::PointCloud;
+pub use roll::{Rolled, roll_rotation};
 pub use sim3::{Sim3, rotation_angle};
 
 /// Re-export of the linear-algebra crate used in public signatures.
