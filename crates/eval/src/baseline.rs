@@ -12,7 +12,7 @@
 
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 use universal6d_core::{Category, Mask, RgbdFrame, Sim3};
-use universal6d_registration::{RansacConfig, Threshold, fit_plane};
+use universal6d_registration::support_plane;
 
 use crate::{EvalError, ObjectPose};
 
@@ -49,21 +49,7 @@ pub fn trivial_baseline(
         return Err(EvalError::Baseline("no valid depth under the mask".into()));
     }
     let centroid = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64;
-    let ring = mask.grown(20);
-    let inner = mask.grown(4);
-    let ring = Mask::from_fn(ring.width(), ring.height(), |u, v| {
-        ring.get(u, v).copied().unwrap_or(false) && !inner.get(u, v).copied().unwrap_or(true)
-    });
-    let support = frame.masked_points(&ring)?;
-    let cfg = RansacConfig {
-        threshold: Threshold::Absolute(0.01),
-        ..RansacConfig::default()
-    };
-    let plane = if support.len() >= 50 {
-        fit_plane(&support, &cfg)?.model
-    } else {
-        None
-    };
+    let plane = support_plane(frame, mask)?.map(|s| s.plane);
     let to_camera = -centroid;
     let up = match plane {
         Some(p) if p.normal.dot(&to_camera) < 0.0 => -p.normal,

@@ -102,6 +102,65 @@ pub fn fit_plane(points: &[Point3<f64>], config: &RansacConfig) -> Result<Ransac
     ransac(&PlaneEstimator, &InlierCount, &mut sampler, points, config)
 }
 
+/// The plane an object stands on, fitted around its mask.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SupportPlane {
+    /// The plane, its normal oriented towards the camera (the "up" of a
+    /// table seen from above).
+    pub plane: Plane,
+    /// Share of the ring's depth points within the threshold of the plane.
+    pub inlier_share: f64,
+    /// Depth points in the ring.
+    pub support: usize,
+}
+
+/// Fits the supporting plane of the object under `mask`: RANSAC (1 cm) on
+/// the depth points in a ring 4 to 20 pixels around the mask, with the
+/// normal turned towards the camera. `None` with fewer than 50 ring points
+/// or no plane. The trivial baseline's "up" and the estimator's gravity
+/// alignment both come from here.
+///
+/// # Errors
+/// [`universal6d_core::CoreError::SizeMismatch`] for a mask of another size
+/// than the frame.
+pub fn support_plane(
+    frame: &universal6d_core::RgbdFrame,
+    mask: &universal6d_core::Mask,
+) -> std::result::Result<Option<SupportPlane>, universal6d_core::CoreError> {
+    let ring = mask.grown(20);
+    let inner = mask.grown(4);
+    let ring = universal6d_core::Mask::from_fn(ring.width(), ring.height(), |u, v| {
+        ring.get(u, v).copied().unwrap_or(false) && !inner.get(u, v).copied().unwrap_or(true)
+    });
+    let support = frame.masked_points(&ring)?;
+    if support.len() < 50 {
+        return Ok(None);
+    }
+    let cfg = RansacConfig {
+        threshold: crate::Threshold::Absolute(0.01),
+        ..RansacConfig::default()
+    };
+    let Ok(r) = fit_plane(&support, &cfg) else {
+        return Ok(None);
+    };
+    Ok(r.model.map(|p| {
+        // Towards the camera: the camera (origin) is on the positive side.
+        let plane = if p.offset < 0.0 {
+            Plane {
+                normal: -p.normal,
+                offset: -p.offset,
+            }
+        } else {
+            p
+        };
+        SupportPlane {
+            plane,
+            inlier_share: r.inliers.len() as f64 / support.len() as f64,
+            support: support.len(),
+        }
+    }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
