@@ -50,11 +50,16 @@
 mod baseline;
 mod metrics;
 mod nocs;
+mod perturb;
 mod pickle;
 
 pub use baseline::{mean_size, trivial_baseline};
-pub use metrics::{AccuracyTable, COLUMNS, IouMode, ObjectPose, ObjectResult, iou_3d, pose_errors};
+pub use metrics::{
+    AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, FlipStats, IouMode, ObjectPose, ObjectResult,
+    iou_3d, pose_errors,
+};
 pub use nocs::{GtSource, NocsDataset, NocsFrame, NocsObject, load_frame};
+pub use perturb::{Perturbation, Perturbed, parse_perturbations};
 pub use pickle::{PickleObject, load_gt_pickle};
 
 use std::path::PathBuf;
@@ -87,6 +92,9 @@ pub enum EvalError {
         /// What to do.
         hint: String,
     },
+    /// A perturbation that cannot be parsed.
+    #[error("{0}")]
+    Perturbation(String),
     /// The baseline could not guess.
     #[error("trivial baseline: {0}")]
     Baseline(String),

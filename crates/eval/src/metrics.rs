@@ -165,22 +165,96 @@ pub struct ObjectResult {
     pub category: Category,
     /// 3D IoU.
     pub iou: f64,
-    /// Rotation error, degrees.
+    /// Rotation error, degrees (symmetric about `y` for symmetric categories).
     pub rot_deg: f64,
     /// Translation error, centimetres.
     pub trans_cm: f64,
+    /// The full rotation error, degrees, where the ground truth says it is
+    /// defined for a category the NOCS columns treat as symmetric: a mug
+    /// whose handle is visible (`None` otherwise).
+    pub handle_rot_deg: Option<f64>,
 }
 
+/// Rotation error above which an estimate counts as flipped, degrees.
+pub const FLIP_DEG: f64 = 45.0;
+
 impl ObjectResult {
-    /// Evaluates one estimate.
+    /// Evaluates one estimate. The NOCS columns follow the paper's
+    /// convention (mugs symmetric, whatever `gt.handle_visible` says); a mug
+    /// with a visible handle also gets its full rotation error in
+    /// [`ObjectResult::handle_rot_deg`].
     pub fn new(gt: &ObjectPose, est: &ObjectPose, mode: IouMode) -> Self {
-        let (rot_deg, trans_cm) = pose_errors(gt, est);
+        let paper = ObjectPose {
+            handle_visible: false,
+            ..gt.clone()
+        };
+        let (rot_deg, trans_cm) = pose_errors(&paper, est);
+        let handle_rot_deg =
+            (gt.category == Category::Mug && gt.handle_visible).then(|| pose_errors(gt, est).0);
         Self {
             category: gt.category.clone(),
-            iou: iou_3d(gt, est, mode),
+            iou: iou_3d(&paper, est, mode),
             rot_deg,
             trans_cm,
+            handle_rot_deg,
         }
+    }
+
+    /// A failed estimate: a miss in every column and a flip.
+    pub fn miss(gt: &ObjectPose) -> Self {
+        Self {
+            category: gt.category.clone(),
+            iou: 0.0,
+            rot_deg: 180.0,
+            trans_cm: f64::INFINITY,
+            handle_rot_deg: (gt.category == Category::Mug && gt.handle_visible).then_some(180.0),
+        }
+    }
+}
+
+/// What the NOCS columns hide: per category, the share of flipped
+/// estimates (rotation error above [`FLIP_DEG`]) and, for mugs with a
+/// visible handle, the median full rotation error.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FlipStats {
+    /// Flipped estimates, percent.
+    pub flip_pct: f64,
+    /// Median handle-aware rotation error (degrees) and how many objects
+    /// it is over; `None` without a visible handle.
+    pub handle_median_deg: Option<(f64, usize)>,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+impl FlipStats {
+    fn of(rs: &[&ObjectResult]) -> Self {
+        let n = rs.len().max(1) as f64;
+        let handles: Vec<f64> = rs.iter().filter_map(|r| r.handle_rot_deg).collect();
+        let count = handles.len();
+        Self {
+            flip_pct: 100.0 * rs.iter().filter(|r| r.rot_deg > FLIP_DEG).count() as f64 / n,
+            handle_median_deg: median(handles).map(|m| (m, count)),
+        }
+    }
+
+    fn cells(&self) -> String {
+        format!(
+            "{:.1} | {}",
+            self.flip_pct,
+            self.handle_median_deg
+                .map_or("".to_string(), |(m, n)| format!("{m:.1} ({n})"))
+        )
     }
 }
 
@@ -192,9 +266,17 @@ pub struct AccuracyTable {
     pub per_category: BTreeMap<String, (usize, [f64; 6])>,
     /// Mean over categories.
     pub mean: [f64; 6],
+    /// Per category: flip rate and handle-aware error.
+    pub flips: BTreeMap<String, FlipStats>,
+    /// Flip rate averaged over categories, and the handle statistics over
+    /// every object.
+    pub mean_flips: FlipStats,
     /// The IoU computation used.
     pub mode: IouMode,
 }
+
+/// Column names of [`AccuracyTable::extra_cells`].
+pub const EXTRA_COLUMNS: [&str; 2] = ["flip %", "mug handle° (n)"];
 
 /// Column names of [`AccuracyTable`].
 pub const COLUMNS: [&str; 6] = ["IoU25", "IoU50", "5°2cm", "5°5cm", "10°2cm", "10°5cm"];
@@ -217,6 +299,14 @@ impl AccuracyTable {
             4 => r.rot_deg < 10.0 && r.trans_cm < 2.0,
             _ => r.rot_deg < 10.0 && r.trans_cm < 5.0,
         };
+        let flips: BTreeMap<String, FlipStats> = groups
+            .iter()
+            .map(|(c, rs)| (c.clone(), FlipStats::of(rs)))
+            .collect();
+        let all: Vec<&ObjectResult> = results.iter().collect();
+        let mut mean_flips = FlipStats::of(&all);
+        mean_flips.flip_pct =
+            flips.values().map(|f| f.flip_pct).sum::<f64>() / flips.len().max(1) as f64;
         let per_category: BTreeMap<String, (usize, [f64; 6])> = groups
             .into_iter()
             .map(|(c, rs)| {
@@ -232,34 +322,45 @@ impl AccuracyTable {
         Self {
             per_category,
             mean,
+            flips,
+            mean_flips,
             mode,
         }
+    }
+
+    /// The flip-rate and handle cells of the mean row (` | `-joined, in
+    /// the order of [`EXTRA_COLUMNS`]).
+    pub fn extra_cells(&self) -> String {
+        self.mean_flips.cells()
     }
 
     /// The table as Markdown, with an optional label for the mean row.
     pub fn to_markdown(&self, label: &str) -> String {
         let mut s = format!(
-            "| {label} | n | {} |\n|---|---|{}\n",
+            "| {label} | n | {} | {} |\n|---|---|{}\n",
             COLUMNS.join(" | "),
-            "---|".repeat(6)
+            EXTRA_COLUMNS.join(" | "),
+            "---|".repeat(8)
         );
         for (c, (n, a)) in &self.per_category {
             s += &format!(
-                "| {c} | {n} | {} |\n",
+                "| {c} | {n} | {} | {} |\n",
                 a.iter()
                     .map(|v| format!("{v:.1}"))
                     .collect::<Vec<_>>()
-                    .join(" | ")
+                    .join(" | "),
+                self.flips.get(c).copied().unwrap_or_default().cells()
             );
         }
         let total: usize = self.per_category.values().map(|(n, _)| n).sum();
         s += &format!(
-            "| **mean** | {total} | {} |\n",
+            "| **mean** | {total} | {} | {} |\n",
             self.mean
                 .iter()
                 .map(|v| format!("{v:.1}"))
                 .collect::<Vec<_>>()
-                .join(" | ")
+                .join(" | "),
+            self.extra_cells()
         );
         s += &format!("\n({})\n", self.mode);
         s
@@ -372,6 +473,7 @@ mod tests {
             iou,
             rot_deg: rot,
             trans_cm: cm,
+            handle_rot_deg: None,
         };
         let results = [
             r(Category::Mug, 0.6, 4.0, 1.0),
@@ -388,6 +490,52 @@ mod tests {
         assert!(
             t.to_markdown("method")
                 .contains("| **mean** | 3 | 50.0 | 25.0 |")
+        );
+        assert_eq!(t.flips["mug"].flip_pct, 0.0);
+        assert!(t.flips["mug"].handle_median_deg.is_none());
+    }
+
+    #[test]
+    fn flip_rate_and_handle_error_show_what_the_symmetric_columns_hide() {
+        // A mug with a visible handle, estimated turned 120 degrees about y:
+        // perfect under the paper's symmetric columns, 120 degrees handle-aware.
+        let gt = ObjectPose {
+            handle_visible: true,
+            ..obj(Category::Mug, Sim3::identity(), [0.6, 0.5, 0.6])
+        };
+        let spin = Sim3::rigid(
+            Rotation3::from_axis_angle(&Vector3::y_axis(), 120f64.to_radians()),
+            Vector3::zeros(),
+        );
+        let est = obj(Category::Mug, spin, [0.6, 0.5, 0.6]);
+        let r = ObjectResult::new(&gt, &est, IouMode::Corrected);
+        assert!(r.rot_deg < 1e-6, "{}", r.rot_deg);
+        assert!((r.handle_rot_deg.unwrap() - 120.0).abs() < 1e-9);
+        // A laptop turned front to back is a flip.
+        let lgt = obj(Category::Laptop, Sim3::identity(), [1.0, 0.6, 1.0]);
+        let flip = Sim3::rigid(
+            Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
+            Vector3::zeros(),
+        );
+        let back = ObjectResult::new(
+            &lgt,
+            &obj(Category::Laptop, flip, [1.0, 0.6, 1.0]),
+            IouMode::Corrected,
+        );
+        let good = ObjectResult::new(&lgt, &lgt, IouMode::Corrected);
+        let t = AccuracyTable::new(
+            &[r, back, good.clone(), good.clone(), ObjectResult::miss(&gt)],
+            IouMode::Corrected,
+        );
+        assert_eq!(t.flips["laptop"].flip_pct, 100.0 / 3.0);
+        // Mugs: one at 0 symmetric error, one failed (180).
+        assert_eq!(t.flips["mug"].flip_pct, 50.0);
+        assert_eq!(t.flips["mug"].handle_median_deg, Some((150.0, 2)));
+        assert_eq!(t.mean_flips.flip_pct, (100.0 / 3.0 + 50.0) / 2.0);
+        assert!(
+            t.to_markdown("c").contains("| 50.0 | 150.0 (2) |"),
+            "{}",
+            t.to_markdown("c")
         );
     }
 }

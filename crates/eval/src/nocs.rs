@@ -33,6 +33,10 @@ pub enum GtSource {
     CoordMap,
 }
 
+/// Coord-map pixels beyond a mug's body from which its handle counts as
+/// visible (ground truth from the coord map only; pickles carry the flag).
+pub const HANDLE_VISIBLE_PX: usize = 30;
+
 /// One annotated object of a NOCS frame.
 #[derive(Debug, Clone)]
 pub struct NocsObject {
@@ -297,12 +301,20 @@ pub fn load_frame(
                 e * 2.0
             }
         };
+        // A mug's handle sits on +x: its box is the body's (as wide in x as
+        // in z) plus the handle. Coord-map pixels beyond the body are handle.
+        let handle_px = corr
+            .iter()
+            .filter(|c| c.src.x > -extents.x / 2.0 + extents.z + 0.02)
+            .count();
+        let mut gt = ObjectPose::new(category.clone(), pose, extents);
+        gt.handle_visible = category == Category::Mug && handle_px >= HANDLE_VISIBLE_PX;
         objects.push(NocsObject {
             instance_id: inst.instance_id,
             category: category.clone(),
             model: inst.model,
             mask: mask.clone(),
-            gt: ObjectPose::new(category, pose, extents),
+            gt,
             source: GtSource::CoordMap,
             fit_inliers: r.inliers.len() as f64 / corr.len().max(1) as f64,
         });

@@ -35,7 +35,7 @@ mod scene;
 mod shapes;
 
 pub use paint::{Paint, Pattern};
-pub use scene::{Scene, SceneConfig, SceneObject, generate, reference_instance};
+pub use scene::{HANDLE_VISIBLE_PX, Scene, SceneConfig, SceneObject, generate, reference_instance};
 pub use shapes::{instance, table};
 
 /// Errors of the generator.

@@ -10,7 +10,7 @@ use universal6d_render::{CpuRasterizer, NO_TRIANGLE, Renderer, look_at};
 
 use crate::SynthError;
 use crate::paint::Paint;
-use crate::shapes::{instance, table};
+use crate::shapes::{instance, instance_parts, table};
 
 /// Settings of the generator. The defaults are the benchmark's.
 #[derive(Debug, Clone, PartialEq)]
@@ -77,7 +77,14 @@ pub struct SceneObject {
     pub extents: Vector3<f64>,
     /// Whether the object was tilted off upright.
     pub tilted: bool,
+    /// For a mug: whether its handle is visible (at least
+    /// [`HANDLE_VISIBLE_PX`] pixels of it in the true mask), so that its full
+    /// rotation is defined. `false` for other categories.
+    pub handle_visible: bool,
 }
+
+/// Visible handle pixels from which a mug's handle counts as visible.
+pub const HANDLE_VISIBLE_PX: usize = 30;
 
 /// A generated RGB-D frame with its ground truth.
 #[derive(Debug, Clone)]
@@ -147,6 +154,7 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
         canon_to_world: Sim3,
         extents: Vector3<f64>,
         tris: std::ops::Range<u32>,
+        handle: Option<std::ops::Range<u32>>,
         tilted: bool,
     }
     let mut placed: Vec<Placed> = Vec::new();
@@ -154,7 +162,7 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
     for _ in 0..count {
         let category = cfg.categories[rng.random_range(0..cfg.categories.len())].clone();
         let paint = Paint::random(&mut rng);
-        let metric = instance(&category, &mut rng, &paint)?;
+        let (metric, handle) = instance_parts(&category, &mut rng, &paint)?;
         let (canon, canon_to_metric) = metric.normalized()?;
         let yaw = Rotation3::from_axis_angle(
             &Vector3::y_axis(),
@@ -188,11 +196,13 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
         let metric_to_world = Sim3::rigid(rot, Vector3::new(x, -lowest, z));
         let mesh_world = metric.transformed(&metric_to_world);
         let tris = append(&mut world, &mesh_world);
+        let handle = handle.map(|h| h.start + tris.start..h.end + tris.start);
         placed.push(Placed {
             category,
             canon_to_world: metric_to_world.compose(&canon_to_metric),
             extents: canon.extents(),
             tris,
+            handle,
             tilted,
         });
     }
@@ -248,6 +258,14 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
         if true_mask.count() < cfg.min_visible_px {
             continue;
         }
+        let handle_visible = p.handle.as_ref().is_some_and(|h| {
+            r.triangle_id
+                .as_slice()
+                .iter()
+                .filter(|t| h.contains(t))
+                .count()
+                >= HANDLE_VISIBLE_PX
+        });
         let j = cfg.mask_jitter_px as i32;
         let mask = true_mask.grown(rng.random_range(-j..=j));
         objects.push(SceneObject {
@@ -258,6 +276,7 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
             pose: world_to_cam.compose(&p.canon_to_world),
             extents: p.extents,
             tilted: p.tilted,
+            handle_visible,
         });
     }
     Ok(Scene {

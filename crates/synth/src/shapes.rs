@@ -169,7 +169,17 @@ pub fn instance(
     rng: &mut impl Rng,
     paint: &Paint,
 ) -> Result<Mesh, SynthError> {
+    Ok(instance_parts(category, rng, paint)?.0)
+}
+
+/// [`instance`], and the range of the triangles of a mug's handle.
+pub(crate) fn instance_parts(
+    category: &Category,
+    rng: &mut impl Rng,
+    paint: &Paint,
+) -> Result<(Mesh, Option<std::ops::Range<u32>>), SynthError> {
     let mut b = Builder::default();
+    let mut handle = None;
     let seg = 40;
     match category {
         Category::Bottle => {
@@ -230,7 +240,9 @@ pub fn instance(
                     Point3::new(r * 0.9 + hr * 0.9 * a.cos(), cy + hr * a.sin(), 0.0)
                 })
                 .collect();
+            let first = b.triangles.len() as u32;
             b.tube(&pts, thick, 10, paint);
+            handle = Some(first..b.triangles.len() as u32);
         }
         Category::Laptop => {
             let w = rng.random_range(0.26..0.36); // along z (hinge)
@@ -308,7 +320,10 @@ pub fn instance(
         .aabb()
         .map(|a| a.center().coords)
         .unwrap_or_else(Vector3::zeros);
-    Ok(mesh.transformed(&universal6d_core::Sim3::rigid(Rotation3::identity(), -c)))
+    Ok((
+        mesh.transformed(&universal6d_core::Sim3::rigid(Rotation3::identity(), -c)),
+        handle,
+    ))
 }
 
 /// A flat table top of `side x side` metres centred at the origin in the
