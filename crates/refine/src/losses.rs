@@ -14,7 +14,8 @@ use crate::RefineError;
 pub type Grad = (f64, Vec<Vector3<f64>>);
 
 /// Mask loss `1 − softIoU(silhouette of p, target)` in the crop `k`
-/// (`k.width x k.height` grid, `target` row-major).
+/// (`k.width x k.height` grid, `target` row-major), not counting the pixels
+/// set in `ignore` (empty: none).
 ///
 /// # Errors
 /// Soft-silhouette errors (non-finite projections).
@@ -23,6 +24,7 @@ pub fn mask_loss(
     tris: &[[u32; 3]],
     k: &Intrinsics,
     target: &[bool],
+    ignore: &[bool],
     params: SoftSilhouetteParams,
 ) -> Result<Grad, RefineError> {
     let mut uv = Vec::with_capacity(p.len());
@@ -32,7 +34,7 @@ pub fn mask_loss(
         uv.push([k.fx * q.x / z + k.cx, k.fy * q.y / z + k.cy]);
     }
     let sil = SoftSilhouette::new(&uv, tris, k.width, k.height, params)?;
-    let (iou, d_iou) = sil.soft_iou(target)?;
+    let (iou, d_iou) = sil.soft_iou_ignoring(target, ignore)?;
     let d_cov: Vec<f64> = d_iou.iter().map(|g| -g).collect();
     let d_uv = sil.backward(&uv, tris, &d_cov)?;
     let grad = p

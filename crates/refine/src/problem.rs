@@ -57,6 +57,11 @@ pub struct RefineTarget {
     pub intrinsics: Intrinsics,
     /// The mask resampled into the crop, row-major.
     pub mask: Vec<bool>,
+    /// Crop pixels outside the mask that may hide the object (see
+    /// [`RefineTarget::ignore_hidden`]); empty: none. The silhouette term
+    /// does not count them and the Chamfer term does not pull visible
+    /// vertices that land on them.
+    pub ignore: Vec<bool>,
 }
 
 impl RefineTarget {
@@ -94,7 +99,47 @@ impl RefineTarget {
             points,
             intrinsics,
             mask: crop.as_slice().to_vec(),
+            ignore: Vec::new(),
         })
+    }
+
+    /// Marks the crop pixels outside the mask where the object rendered at
+    /// the coarse pose (`rendered`, a depth image in the crop's intrinsics,
+    /// 0 where empty) is not contradicted by the observed depth `observed`
+    /// (the frame's depth resampled into the crop): the observed surface is
+    /// in front of the rendered one or at its depth (within `tolerance`
+    /// metres), so an occluder or a truncated mask may hide it there. A
+    /// rendered pixel whose observed surface lies behind it, or that has no
+    /// depth, stays a background pixel.
+    ///
+    /// # Errors
+    /// [`RefineError::NoTarget`] when the images do not match the crop.
+    pub fn ignore_hidden(
+        &mut self,
+        rendered: &universal6d_core::DepthImage,
+        observed: &universal6d_core::DepthImage,
+        tolerance: f64,
+    ) -> Result<(), RefineError> {
+        let n = self.mask.len();
+        if rendered.as_slice().len() != n || observed.as_slice().len() != n {
+            return Err(RefineError::NoTarget(format!(
+                "occlusion images have {} and {} pixels, the crop {n}",
+                rendered.as_slice().len(),
+                observed.as_slice().len()
+            )));
+        }
+        use universal6d_core::DepthImage;
+        self.ignore = self
+            .mask
+            .iter()
+            .zip(rendered.as_slice().iter().zip(observed.as_slice()))
+            .map(|(&m, (&r, &o))| {
+                !m && DepthImage::is_valid_depth(r)
+                    && DepthImage::is_valid_depth(o)
+                    && f64::from(o) <= f64::from(r) + tolerance
+            })
+            .collect();
+        Ok(())
     }
 }
 
@@ -203,6 +248,7 @@ pub struct Problem {
     index: PointIndex,
     k: Intrinsics,
     mask: Vec<bool>,
+    ignore: Vec<bool>,
     silhouette: SoftSilhouetteParams,
     weights: LossWeights,
     beta_g: f32,
@@ -268,6 +314,11 @@ impl Problem {
             target_ids,
             k: target.intrinsics,
             mask: target.mask.clone(),
+            ignore: if target.ignore.len() == target.mask.len() {
+                target.ignore.clone()
+            } else {
+                Vec::new()
+            },
             silhouette: config.silhouette,
             weights: config.weights,
             beta_g: config.beta_g,
@@ -334,7 +385,22 @@ impl Problem {
     /// # Errors
     /// Rendering errors.
     pub fn visibility(&self, x: &Params) -> Result<Vec<bool>, RefineError> {
-        visible_vertices(&self.posed(x), &self.tris, &self.k, 0.02 * self.scale)
+        let p = self.posed(x);
+        let mut visible = visible_vertices(&p, &self.tris, &self.k, 0.02 * self.scale)?;
+        if !self.ignore.is_empty() {
+            // A vertex on a pixel that may be hidden has no depth counterpart.
+            for (v, q) in visible.iter_mut().zip(&p) {
+                if let Some((x, y)) = self.k.project(q)
+                    && self.k.contains(x, y)
+                {
+                    let i = y as usize * self.k.width as usize + x as usize;
+                    if self.ignore.get(i).copied().unwrap_or(false) {
+                        *v = false;
+                    }
+                }
+            }
+        }
+        Ok(visible)
     }
 
     /// Loss terms at `x` and, when `with_grad`, the gradient of the
@@ -369,7 +435,14 @@ impl Problem {
             gp.iter_mut().zip(g).for_each(|(a, b)| *a += b * wt);
         };
         if w8.mask > 0.0 {
-            let (v, g) = mask_loss(&p, &self.tris, &self.k, &self.mask, self.silhouette)?;
+            let (v, g) = mask_loss(
+                &p,
+                &self.tris,
+                &self.k,
+                &self.mask,
+                &self.ignore,
+                self.silhouette,
+            )?;
             terms.mask = v;
             add(&g, w8.mask);
         }

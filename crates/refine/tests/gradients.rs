@@ -101,13 +101,31 @@ fn data_terms_match_finite_differences() {
         epsilon: 1e-9,
     };
     let f = |q: &[Point3<f64>]| {
-        mask_loss(q, &mesh.triangles, &k, &target, params)
+        mask_loss(q, &mesh.triangles, &k, &target, &[], params)
             .unwrap()
             .0
     };
-    let (v, g) = mask_loss(&p, &mesh.triangles, &k, &target, params).unwrap();
+    let (v, g) = mask_loss(&p, &mesh.triangles, &k, &target, &[], params).unwrap();
     assert!(v > 0.05 && v < 0.95, "{v}");
     check(&g, &fd_points(&p, &f, 1e-6), 1e-3, "mask");
+    // With the right third of the crop ignored (as if an occluder hid it).
+    let ignore: Vec<bool> = (0..96 * 96).map(|i| i % 96 >= 64).collect();
+    let fi = |q: &[Point3<f64>]| {
+        mask_loss(q, &mesh.triangles, &k, &target, &ignore, params)
+            .unwrap()
+            .0
+    };
+    let (vi, gi) = mask_loss(&p, &mesh.triangles, &k, &target, &ignore, params).unwrap();
+    assert!(
+        (vi - v).abs() > 1e-3,
+        "ignoring pixels changes the loss: {vi} vs {v}"
+    );
+    check(
+        &gi,
+        &fd_points(&p, &fi, 1e-6),
+        1e-3,
+        "mask with ignored pixels",
+    );
 
     let mut r = rng(2);
     let tgt: Vec<Point3<f64>> = (0..40)
@@ -210,6 +228,7 @@ fn total_gradient_matches_finite_differences_for_every_parameter() {
         mask: (0..96 * 96)
             .map(|i| (i % 96) > 28 && (i % 96) < 70 && i / 96 > 24 && i / 96 < 68)
             .collect(),
+        ignore: Vec::new(),
     };
     let cfg = RefineConfig {
         silhouette: SoftSilhouetteParams {

@@ -258,15 +258,38 @@ impl SoftSilhouette {
     /// # Errors
     /// [`RenderError::SoftSilhouette`] when the mask size differs.
     pub fn soft_iou(&self, target: &[bool]) -> Result<(f64, Vec<f64>), RenderError> {
-        if target.len() != self.coverage.len() {
+        self.soft_iou_ignoring(target, &[])
+    }
+
+    /// [`SoftSilhouette::soft_iou`] over the pixels not set in `ignore`
+    /// (an empty `ignore` ignores none): ignored pixels add nothing to the
+    /// intersection or the union and get a zero gradient. The refinement
+    /// ignores rendered pixels outside the target mask that the observed
+    /// depth says may be hidden by an occluder.
+    ///
+    /// # Errors
+    /// [`RenderError::SoftSilhouette`] when a mask size differs.
+    pub fn soft_iou_ignoring(
+        &self,
+        target: &[bool],
+        ignore: &[bool],
+    ) -> Result<(f64, Vec<f64>), RenderError> {
+        if target.len() != self.coverage.len()
+            || !(ignore.is_empty() || ignore.len() == self.coverage.len())
+        {
             return Err(RenderError::SoftSilhouette(format!(
-                "target has {} pixels, grid {}",
+                "target has {} pixels, ignore {}, grid {}",
                 target.len(),
+                ignore.len(),
                 self.coverage.len()
             )));
         }
+        let skip = |i: usize| ignore.get(i).copied().unwrap_or(false);
         let (mut inter, mut union) = (0.0, 0.0);
-        for (&s, &t) in self.coverage.iter().zip(target) {
+        for (i, (&s, &t)) in self.coverage.iter().zip(target).enumerate() {
+            if skip(i) {
+                continue;
+            }
             let t = f64::from(u8::from(t));
             inter += s * t;
             union += s + t - s * t;
@@ -278,7 +301,11 @@ impl SoftSilhouette {
         // d(I/U)/dS = (t U − I (1 − t)) / U²
         let grad = target
             .iter()
-            .map(|&t| {
+            .enumerate()
+            .map(|(i, &t)| {
+                if skip(i) {
+                    return 0.0;
+                }
                 let t = f64::from(u8::from(t));
                 (t * union - inter * (1.0 - t)) / (union * union)
             })
