@@ -3,17 +3,19 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Point3, Rotation3, Unit, Vector3};
 use rayon::prelude::*;
-use universal6d_core::{Category, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
+use universal6d_core::{Category, DepthImage, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
 use universal6d_correspond::{CorrespondError, MatchConfig, PairConfig, correspond_pair};
 use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap, fuse};
+use universal6d_refine::{RefineTarget, icp_refine};
+use universal6d_registration::support_plane;
 use universal6d_registration::{Correspondence, RansacConfig, ransac_similarity};
 use universal6d_render::{
     CpuRasterizer, Renderer, Rendering, ViewPlan, canonical_views, crop_intrinsics,
 };
 
-use crate::compare::{CompareScore, CompareTarget};
+use crate::compare::{CompareScore, CompareTarget, FieldView};
 use crate::{EstimatorConfig, PipelineError, RefinementDiagnostics, RefinementSetup};
 
 /// What does not depend on the frame: the reference mesh, its canonical
@@ -27,6 +29,8 @@ pub struct ReferenceModel {
     /// Its category.
     pub category: Category,
     views: Vec<(ViewPlan, Rendering, FeatureMap)>,
+    /// The views as the hypothesis scorer reads them.
+    field: Vec<FieldView>,
 }
 
 impl ReferenceModel {
@@ -53,6 +57,7 @@ pub struct ViewDiagnostics {
 
 /// Where a pose hypothesis came from.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum HypothesisSource {
     /// The final pose of reference view `i`.
     View(usize),
@@ -63,6 +68,154 @@ pub enum HypothesisSource {
         /// Rotation about the object's `y` axis, degrees.
         degrees: f64,
     },
+    /// The most confident view's pose turned upside down: 180° about the
+    /// object's `x` or `z` axis.
+    Flip {
+        /// The view it came from.
+        view: usize,
+        /// `'x'` or `'z'`.
+        axis: char,
+    },
+    /// The most confident view's pose stood upright on the supporting
+    /// plane (its up axis turned onto the plane's normal), then turned about
+    /// that axis.
+    Upright {
+        /// The view it came from.
+        view: usize,
+        /// Rotation about the object's `y` axis after standing it up, degrees.
+        degrees: f64,
+    },
+}
+
+/// Something about the input that may make the estimate wrong; the
+/// estimate is still returned, with these beside it.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum Warning {
+    /// The mask touches the image border: the object is probably cut off.
+    MaskAtBorder,
+    /// The mask covers fewer pixels than features can describe well.
+    SmallMask {
+        /// Mask pixels.
+        pixels: usize,
+    },
+    /// The mask covers most of the image: probably not an object mask.
+    MaskCoversFrame {
+        /// Share of the image under the mask.
+        share: f64,
+    },
+    /// Little of the mask has valid depth.
+    LittleDepth {
+        /// Share of mask pixels with valid depth.
+        valid_share: f64,
+    },
+    /// The median depth under the mask is outside what RGB-D sensors
+    /// measure (0.1 to 10 m).
+    ImplausibleDepth {
+        /// Median depth, metres.
+        median_m: f64,
+    },
+}
+
+impl std::fmt::Display for Warning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::MaskAtBorder => f.write_str(
+                "the mask touches the image border: the object may be cut off, so its size and pose may be wrong",
+            ),
+            Self::SmallMask { pixels } => write!(
+                f,
+                "the mask has only {pixels} pixels (fewer than {SMALL_MASK_PX}): features of so small an object are unreliable"
+            ),
+            Self::MaskCoversFrame { share } => write!(
+                f,
+                "the mask covers {:.0} % of the image: is it an object mask (pass the instance id)?",
+                share * 100.0
+            ),
+            Self::LittleDepth { valid_share } => write!(
+                f,
+                "only {:.0} % of the mask has valid depth",
+                valid_share * 100.0
+            ),
+            Self::ImplausibleDepth { median_m } => write!(
+                f,
+                "the median depth under the mask is {median_m:.2} m, outside 0.1-10 m: check the depth scale"
+            ),
+        }
+    }
+}
+
+/// Masks with fewer pixels get [`Warning::SmallMask`].
+pub const SMALL_MASK_PX: usize = 400;
+
+/// The warnings of an input (see [`Warning`]).
+pub fn input_warnings(frame: &RgbdFrame, mask: &Mask) -> Vec<Warning> {
+    let mut w = Vec::new();
+    let Some((u0, v0, u1, v1)) = mask.bounding_box() else {
+        return w;
+    };
+    let (width, height) = mask.size();
+    if u0 == 0 || v0 == 0 || u1 == width || v1 == height {
+        w.push(Warning::MaskAtBorder);
+    }
+    let n = mask.count();
+    if n < SMALL_MASK_PX {
+        w.push(Warning::SmallMask { pixels: n });
+    }
+    let share = n as f64 / (f64::from(width) * f64::from(height)).max(1.0);
+    if share > 0.5 {
+        w.push(Warning::MaskCoversFrame { share });
+    }
+    let mut depths: Vec<f32> = frame
+        .depth()
+        .as_slice()
+        .iter()
+        .zip(mask.as_slice())
+        .filter(|(d, m)| **m && DepthImage::is_valid_depth(**d))
+        .map(|(d, _)| *d)
+        .collect();
+    let valid_share = depths.len() as f64 / n.max(1) as f64;
+    if valid_share < 0.3 {
+        w.push(Warning::LittleDepth { valid_share });
+    }
+    if !depths.is_empty() {
+        let mid = depths.len() / 2;
+        let (_, median, _) = depths.select_nth_unstable_by(mid, f32::total_cmp);
+        let median_m = f64::from(*median);
+        if !(0.1..=10.0).contains(&median_m) {
+            w.push(Warning::ImplausibleDepth { median_m });
+        }
+    }
+    w
+}
+
+/// The camera roll (degrees) that turns the supporting plane's normal at
+/// the object to point straight up in the image; `None` when the camera
+/// looks along the normal (up is then undefined in the image) or the mask
+/// has no depth.
+pub fn upright_roll(frame: &RgbdFrame, mask: &Mask, up: &Vector3<f64>) -> Option<f64> {
+    let pts = frame.masked_points(mask).ok()?;
+    if pts.is_empty() {
+        return None;
+    }
+    let c = Point3::from(pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64);
+    let k = frame.intrinsics();
+    let (x0, y0) = k.project(&c)?;
+    let (x1, y1) = k.project(&(c + up * 0.05))?;
+    let (dx, dy) = (x1 - x0, y1 - y0);
+    if dx.hypot(dy) < 2.0 {
+        return None;
+    }
+    // Rolling by θ turns image directions by θ; up must end at -90°.
+    let phi = dy.atan2(dx).to_degrees();
+    let mut theta = -90.0 - phi;
+    while theta <= -180.0 {
+        theta += 360.0;
+    }
+    while theta > 180.0 {
+        theta -= 360.0;
+    }
+    Some(theta)
 }
 
 /// A scored pose hypothesis.
@@ -76,6 +229,9 @@ pub struct Hypothesis {
     pub confidence: f32,
     /// Render-and-compare scores (`None` when hypotheses are off).
     pub compare: Option<CompareScore>,
+    /// Whether `pose` was fitted to the target's depth points before
+    /// scoring ([`crate::HypothesisConfig::local_fit`]).
+    pub fitted: bool,
 }
 
 /// Where the time of one estimate went, milliseconds.
@@ -125,6 +281,13 @@ pub struct PoseEstimate {
     pub timings: Timings,
     /// The refinement's diagnostics (`None` for a coarse-only estimate).
     pub refinement: Option<RefinementDiagnostics>,
+    /// Suspicious inputs (see [`Warning`]).
+    pub warnings: Vec<Warning>,
+    /// The camera roll (degrees) the target was turned upright by before
+    /// the coarse stage; `None` when it was used as shot.
+    pub upright_roll_deg: Option<f64>,
+    /// Whether a supporting plane was found around the mask.
+    pub support_plane: bool,
 }
 
 /// Builds an [`Estimator`]: feature backends (fused with weights when
@@ -252,6 +415,81 @@ struct ViewPose {
     inliers: usize,
 }
 
+/// A hypothesis before scoring: source, pose, confidence, view.
+type Candidate = (HypothesisSource, Sim3, f32, usize);
+
+/// The first hypothesis with the highest score (ties to the lower index).
+fn argmax(scored: &[Hypothesis]) -> Option<usize> {
+    scored
+        .iter()
+        .enumerate()
+        .filter_map(|(i, h)| h.compare.map(|c| (i, c.score())))
+        .fold(None::<(usize, f64)>, |acc, (i, s)| match acc {
+            Some((_, b)) if b >= s => acc,
+            _ => Some((i, s)),
+        })
+        .map(|(i, _)| i)
+}
+
+/// The turns of one view's pose (see [`HypothesisSource`]): `spins` spins
+/// about its up axis, the two upside-down flips, and, with a supporting
+/// plane's normal `up`, the pose stood upright with its spins.
+fn expansions(
+    view: usize,
+    base: &ViewPose,
+    spins: usize,
+    hyp: &crate::HypothesisConfig,
+    up: Option<Vector3<f64>>,
+) -> Vec<Candidate> {
+    let turn = |axis: Unit<Vector3<f64>>, degrees: f64| {
+        Sim3::rigid(
+            Rotation3::from_axis_angle(&axis, degrees.to_radians()),
+            Vector3::zeros(),
+        )
+    };
+    let (pose, conf) = (base.pose, base.confidence);
+    let mut out = Vec::new();
+    for k in 1..=spins {
+        let degrees = 360.0 * k as f64 / (spins + 1) as f64;
+        out.push((
+            HypothesisSource::Spin { view, degrees },
+            pose.compose(&turn(Vector3::y_axis(), degrees)),
+            conf,
+            view,
+        ));
+    }
+    if hyp.flips {
+        for (axis, a) in [('x', Vector3::x_axis()), ('z', Vector3::z_axis())] {
+            out.push((
+                HypothesisSource::Flip { view, axis },
+                pose.compose(&turn(a, 180.0)),
+                conf,
+                view,
+            ));
+        }
+    }
+    if let (true, Some(n)) = (hyp.upright, up) {
+        let y = pose.rotation * Vector3::y();
+        let align = Rotation3::rotation_between(&y, &n).unwrap_or_else(|| {
+            Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+        });
+        let stood = Sim3 {
+            rotation: align * pose.rotation,
+            ..pose
+        };
+        for k in 0..=spins {
+            let degrees = 360.0 * k as f64 / (spins + 1) as f64;
+            out.push((
+                HypothesisSource::Upright { view, degrees },
+                stood.compose(&turn(Vector3::y_axis(), degrees)),
+                conf,
+                view,
+            ));
+        }
+    }
+    out
+}
+
 /// Bottles, bowls and cans: shapes a spin about `y` cannot tell apart.
 fn rotationally_symmetric(c: &Category) -> bool {
     matches!(c, Category::Bottle | Category::Bowl | Category::Can)
@@ -345,16 +583,21 @@ impl Estimator {
         let inputs: Vec<(&RgbImage, Option<CropRect>)> =
             renders.iter().map(|r| (&r.color, None)).collect();
         let feats = self.extract(&inputs)?;
-        let views = plans
+        let views: Vec<(ViewPlan, Rendering, FeatureMap)> = plans
             .into_iter()
             .zip(renders)
             .zip(feats)
             .map(|((p, r), f)| (p, r, f))
             .collect();
+        let field = views
+            .iter()
+            .map(|(p, r, f)| FieldView::new(p, r, f))
+            .collect();
         Ok(ReferenceModel {
             mesh,
             category,
             views,
+            field,
         })
     }
 
@@ -417,7 +660,11 @@ impl Estimator {
         }
     }
 
-    /// The coarse stage only (paper 3.2), whatever the builder added.
+    /// The coarse stage only (paper 3.2), whatever the builder added:
+    /// checks the input (warnings), finds the supporting plane, turns the
+    /// target upright when the camera is rolled against it
+    /// ([`EstimatorConfig::upright`]), then matches, fits and scores the
+    /// hypotheses. The returned poses are in the frame's own camera.
     ///
     /// # Errors
     /// As [`Estimator::estimate`].
@@ -426,6 +673,69 @@ impl Estimator {
         frame: &RgbdFrame,
         mask: &Mask,
         reference: &ReferenceModel,
+    ) -> Result<PoseEstimate, PipelineError> {
+        let start = Instant::now();
+        frame.check_mask(mask)?;
+        if mask.count() == 0 {
+            return Err(PipelineError::EmptyMask);
+        }
+        let warnings = input_warnings(frame, mask);
+        let hyp = self.config.hypotheses;
+        let plane = if self.config.upright.enabled || hyp.upright {
+            support_plane(frame, mask)?
+                .filter(|p| p.inlier_share >= self.config.upright.min_inlier_share)
+                .map(|p| p.plane.normal)
+        } else {
+            None
+        };
+        let roll = if self.config.upright.enabled {
+            plane
+                .and_then(|n| upright_roll(frame, mask, &n))
+                .filter(|r| r.abs() >= self.config.upright.min_roll_deg)
+        } else {
+            None
+        };
+        let mut est = match roll {
+            Some(deg) => {
+                let t = Instant::now();
+                let (u0, v0, u1, v1) = mask.bounding_box().ok_or(PipelineError::EmptyMask)?;
+                let margin = (u1 - u0).max(v1 - v0) + 24;
+                let (w, h) = mask.size();
+                let window = (
+                    u0.saturating_sub(margin),
+                    v0.saturating_sub(margin),
+                    (u1 + margin).min(w),
+                    (v1 + margin).min(h),
+                );
+                let rolled = frame.rolled_around(deg, window)?;
+                let rmask = rolled.mask(mask);
+                let up = plane.map(|n| rolled.rotation() * n);
+                let roll_ms = ms(t);
+                let mut e = self.coarse_in_view(&rolled.frame, &rmask, reference, up)?;
+                e.timings.render_ms += roll_ms;
+                e.pose = rolled.pose_from_rolled(&e.pose);
+                for h in &mut e.hypotheses {
+                    h.pose = rolled.pose_from_rolled(&h.pose);
+                }
+                e
+            }
+            None => self.coarse_in_view(frame, mask, reference, plane)?,
+        };
+        est.upright_roll_deg = roll;
+        est.support_plane = plane.is_some();
+        est.warnings = warnings;
+        est.timings.total_ms = ms(start);
+        Ok(est)
+    }
+
+    /// The coarse stage in the camera the frame is given in; `up` is the
+    /// supporting plane's normal in that camera.
+    fn coarse_in_view(
+        &self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        reference: &ReferenceModel,
+        up: Option<Vector3<f64>>,
     ) -> Result<PoseEstimate, PipelineError> {
         let start = Instant::now();
         let mut timings = Timings::default();
@@ -516,7 +826,7 @@ impl Estimator {
                 PipelineError::NoPose(format!("{} views tried", reference.views.len()))
             })?;
         let hyp = self.config.hypotheses;
-        let mut hypotheses = Vec::new();
+        let mut hypotheses: Vec<Candidate> = Vec::new();
         if hyp.per_view {
             for (i, c) in current.iter().enumerate() {
                 if let Some(c) = c {
@@ -531,24 +841,12 @@ impl Estimator {
                 best.0,
             ));
         }
-        if hyp.spins > 0 && !rotationally_symmetric(&reference.category) {
-            for k in 1..=hyp.spins {
-                let degrees = 360.0 * k as f64 / (hyp.spins + 1) as f64;
-                let spin = Sim3::rigid(
-                    Rotation3::from_axis_angle(&Vector3::y_axis(), degrees.to_radians()),
-                    Vector3::zeros(),
-                );
-                hypotheses.push((
-                    HypothesisSource::Spin {
-                        view: best.0,
-                        degrees,
-                    },
-                    best.1.pose.compose(&spin),
-                    best.1.confidence,
-                    best.0,
-                ));
-            }
-        }
+        let spins = if rotationally_symmetric(&reference.category) {
+            0
+        } else {
+            hyp.spins
+        };
+        let expand = |view: usize, base: &ViewPose| expansions(view, base, spins, &hyp, up);
         let mut scored: Vec<Hypothesis> = Vec::with_capacity(hypotheses.len());
         let mut chosen = hypotheses
             .iter()
@@ -556,28 +854,68 @@ impl Estimator {
             .unwrap_or(0);
         if hyp.enabled() {
             let t = Instant::now();
-            let target = CompareTarget::new(frame, mask, window, hyp.compare_size)?;
-            let mut best_score = f64::NEG_INFINITY;
-            for (i, (source, pose, confidence, _)) in hypotheses.iter().enumerate() {
-                let s = target.score(
-                    self.renderer.as_ref(),
-                    &reference.mesh,
-                    pose,
-                    hyp.depth_tolerance,
-                )?;
-                if s.score() > best_score {
-                    best_score = s.score();
-                    chosen = i;
-                }
-                scored.push(Hypothesis {
-                    source: *source,
-                    pose: *pose,
-                    confidence: *confidence,
-                    compare: Some(s),
-                });
+            let target = CompareTarget::new(
+                frame,
+                mask,
+                window,
+                hyp.compare_size,
+                hyp.features.then_some(&tmap),
+                up.filter(|_| hyp.upright),
+                hyp.visible_iou,
+            )?;
+            let field: &[FieldView] = if hyp.features { &reference.field } else { &[] };
+            let score =
+                |(source, pose, confidence, _): &Candidate| -> Result<Hypothesis, PipelineError> {
+                    let s = target.score(
+                        self.renderer.as_ref(),
+                        &reference.mesh,
+                        pose,
+                        hyp.depth_tolerance,
+                        field,
+                    )?;
+                    Ok(Hypothesis {
+                        source: *source,
+                        pose: *pose,
+                        confidence: *confidence,
+                        compare: Some(s),
+                        fitted: false,
+                    })
+                };
+            // The views' poses first; then turns of the most confident
+            // view's pose and, when another view scores best, of that one's.
+            for h in &hypotheses {
+                scored.push(score(h)?);
             }
+            let top = argmax(&scored).map(|i| hypotheses[i].3);
+            let mut bases = vec![best.0];
+            if let Some(v) = top.filter(|v| hyp.expand_top && *v != best.0) {
+                bases.push(v);
+            }
+            for v in bases {
+                if let Some(c) = &current[v] {
+                    for h in expand(v, c) {
+                        scored.push(score(&h)?);
+                        hypotheses.push(h);
+                    }
+                }
+            }
+            if hyp.local_fit > 0 {
+                let target = RefineTarget::from_frame(frame, mask, 64, 300)?;
+                let mut order: Vec<usize> = (0..scored.len()).collect();
+                let key = |i: &usize| scored[*i].compare.map_or(f64::NEG_INFINITY, |c| c.score());
+                order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
+                for &i in order.iter().take(hyp.local_fit) {
+                    let fitted = icp_refine(&reference.mesh, &scored[i].pose, &target, 8)?;
+                    let mut h =
+                        score(&(hypotheses[i].0, fitted, hypotheses[i].2, hypotheses[i].3))?;
+                    h.fitted = true;
+                    scored[i] = h;
+                }
+            }
+            chosen = argmax(&scored).unwrap_or(chosen);
             timings.scoring_ms += ms(t);
         } else {
+            hypotheses.extend(expand(best.0, best.1));
             scored.extend(
                 hypotheses
                     .iter()
@@ -586,6 +924,7 @@ impl Estimator {
                         pose: *pose,
                         confidence: *confidence,
                         compare: None,
+                        fitted: false,
                     }),
             );
         }
@@ -605,6 +944,9 @@ impl Estimator {
             chosen,
             timings,
             refinement: None,
+            warnings: Vec::new(),
+            upright_roll_deg: None,
+            support_plane: false,
         })
     }
 

@@ -2,6 +2,13 @@
 //!
 //! [`Estimator::estimate`] implements the keypoint-level coarse stage:
 //!
+//! 0. check the input ([`Warning`]: mask at the border, tiny mask, mask over
+//!    the whole frame, little or implausible depth) and, when a supporting
+//!    plane is found around the mask, turn the target upright: the frame is
+//!    re-seen by the camera rolled so that the plane's normal points up in
+//!    the image ([`UprightConfig`], [`upright_roll`]; not in the paper,
+//!    whose 4 reference views are rendered upright while DINOv2 is not
+//!    rotation invariant). The pose is rotated back at the end;
 //! 1. crop the target around its mask (square, padded) and extract its
 //!    dense features (background blacked out; several backends are fused
 //!    with weights, eq. 1);
@@ -14,10 +21,16 @@
 //!    are extracted in one batch). The paper does not say what to do when an
 //!    iteration gets worse; here an iteration replaces the previous
 //!    estimate only when its confidence improves (the guard);
-//! 4. pose hypotheses (not in the paper): every view's pose, plus rotations
-//!    of the most confident one about the object's up axis (for categories
-//!    that are not rotationally symmetric), each scored by render-and-compare
-//!    against the target mask and depth ([`HypothesisConfig`]); the best
+//! 4. pose hypotheses (not in the paper): every view's pose, then turns of
+//!    the most confident one (and of the best-scoring one): spins about the
+//!    object's up axis (for categories that are not rotationally
+//!    symmetric), the two upside-down flips, and the pose stood upright on
+//!    the supporting plane with its spins. Each is scored by
+//!    render-and-compare: mask IoU that forgives pixels the depth says may
+//!    be hidden, depth agreement, agreement of the target's features with
+//!    the reference views' features at the same surface points (what tells
+//!    a keyboard from the back of a lid, at no extra forward pass) and a
+//!    soft upright prior ([`HypothesisConfig`], [`CompareScore`]); the best
 //!    score wins. With hypotheses off, the most confident view wins, as in
 //!    the paper.
 //!
@@ -56,7 +69,7 @@ mod refinement;
 pub use compare::CompareScore;
 pub use estimator::{
     Estimator, EstimatorBuilder, Hypothesis, HypothesisSource, PoseEstimate, ReferenceModel,
-    Timings, ViewDiagnostics,
+    SMALL_MASK_PX, Timings, ViewDiagnostics, Warning, input_warnings, upright_roll,
 };
 pub use refinement::{AlignSource, RefinementDiagnostics, RefinementSetup};
 pub use universal6d_refine::{LossWeights, RefineConfig};
@@ -122,6 +135,27 @@ pub struct HypothesisConfig {
     pub compare_size: u32,
     /// Depth agreement tolerance, metres.
     pub depth_tolerance: f64,
+    /// Also try the most confident pose upside down (180° about the
+    /// object's `x` and `z` axes).
+    pub flips: bool,
+    /// With a supporting plane: also try the most confident pose stood
+    /// upright on it (and its spins), and score every hypothesis with the
+    /// soft upright prior `(1 + cos α) / 2`.
+    pub upright: bool,
+    /// Score with the feature agreement between the target and the
+    /// reference views (no extra forward pass; see the `compare` docs).
+    pub features: bool,
+    /// Do not count rendered pixels outside the mask that the observed
+    /// depth says may be hidden (occlusion, truncated masks).
+    pub visible_iou: bool,
+    /// Also turn (spin, flip, stand up) the pose of the view that scores
+    /// best, when it is not the most confident one.
+    pub expand_top: bool,
+    /// Fit this many of the best-scoring hypotheses to the target's depth
+    /// points with a short scaled ICP (8 rounds) and score them again
+    /// before choosing (0: off). A turned pose starts off-centre and
+    /// mis-scaled; fitted, it competes on its best footing.
+    pub local_fit: usize,
 }
 
 impl HypothesisConfig {
@@ -131,23 +165,87 @@ impl HypothesisConfig {
         spins: 0,
         compare_size: 96,
         depth_tolerance: 0.02,
+        flips: false,
+        upright: false,
+        features: false,
+        visible_iou: false,
+        expand_top: false,
+        local_fit: 0,
+    };
+
+    /// The hypotheses and scoring of the first release: every view and 7
+    /// spins, scored by mask IoU and depth only.
+    pub const SPINS_ONLY: Self = Self {
+        per_view: true,
+        spins: 7,
+        compare_size: 96,
+        depth_tolerance: 0.02,
+        flips: false,
+        upright: false,
+        features: false,
+        visible_iou: false,
+        expand_top: false,
+        local_fit: 0,
     };
 
     /// Whether any scoring happens.
     pub fn enabled(&self) -> bool {
-        self.per_view || self.spins > 0
+        self.per_view || self.spins > 0 || self.flips || self.upright
     }
 }
 
 impl Default for HypothesisConfig {
+    /// Every view, 7 spins, the flips and the upright hypotheses, scored
+    /// with mask, depth, features and the upright prior.
     fn default() -> Self {
         Self {
-            per_view: true,
-            spins: 7,
-            compare_size: 96,
-            depth_tolerance: 0.02,
+            flips: true,
+            upright: true,
+            features: true,
+            visible_iou: true,
+            expand_top: true,
+            local_fit: 4,
+            ..Self::SPINS_ONLY
         }
     }
+}
+
+/// Turning the target upright before matching (not in the paper): DINOv2
+/// features are not rotation invariant and the reference views are
+/// rendered upright, so a rolled camera breaks matching. When a supporting
+/// plane is found around the mask, the frame is re-seen by the camera
+/// rolled so that the plane's normal points up in the image at the object
+/// (an exact ray remap, `RgbdFrame::rolled`), estimated there, and the pose
+/// rotated back. Without a plane the frame is used as shot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct UprightConfig {
+    /// Turn the target upright.
+    pub enabled: bool,
+    /// Smallest roll worth a remap, degrees (smaller ones are left as shot).
+    pub min_roll_deg: f64,
+    /// Smallest share of the ring's depth points on the plane for it to
+    /// count as a supporting plane.
+    pub min_inlier_share: f64,
+}
+
+impl Default for UprightConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            min_roll_deg: 10.0,
+            min_inlier_share: 0.5,
+        }
+    }
+}
+
+impl UprightConfig {
+    /// Never turn the target (the frame as shot, the first release's behaviour).
+    pub const OFF: Self = Self {
+        enabled: false,
+        min_roll_deg: 10.0,
+        min_inlier_share: 0.5,
+    };
 }
 
 /// Settings of the coarse stage; the defaults follow the paper where it
@@ -177,6 +275,8 @@ pub struct EstimatorConfig {
     pub ransac: RansacConfig,
     /// Pose hypotheses.
     pub hypotheses: HypothesisConfig,
+    /// Turning the target upright on its supporting plane.
+    pub upright: UprightConfig,
 }
 
 impl Default for EstimatorConfig {
@@ -196,6 +296,7 @@ impl Default for EstimatorConfig {
                 ..RansacConfig::default()
             },
             hypotheses: HypothesisConfig::default(),
+            upright: UprightConfig::default(),
         }
     }
 }

@@ -54,6 +54,11 @@ pub struct RefinementSetup {
     pub mask_size: u32,
     /// Most target points used.
     pub max_points: usize,
+    /// Leave out of the silhouette and Chamfer terms the pixels outside
+    /// the mask where the coarse pose's rendering is not contradicted by
+    /// the observed depth (an occluder or a truncated mask may hide the
+    /// object there; `RefineTarget::ignore_hidden`). Not in the paper.
+    pub occlusion_aware: bool,
 }
 
 impl Default for RefinementSetup {
@@ -64,6 +69,7 @@ impl Default for RefinementSetup {
             align: AlignSource::Fpfh(Fpfh::default()),
             mask_size: 64,
             max_points: 500,
+            occlusion_aware: true,
         }
     }
 }
@@ -176,7 +182,20 @@ impl Estimator {
         setup: &RefinementSetup,
     ) -> Result<PoseEstimate, PipelineError> {
         let start = Instant::now();
-        let target = RefineTarget::from_frame(frame, mask, setup.mask_size, setup.max_points)?;
+        let mut target = RefineTarget::from_frame(frame, mask, setup.mask_size, setup.max_points)?;
+        if setup.occlusion_aware {
+            let bbox = mask.bounding_box().ok_or(PipelineError::EmptyMask)?;
+            let (_, window) = crop_intrinsics(frame.intrinsics(), bbox, 0.15, setup.mask_size)?;
+            let observed = frame.depth().resample_window(window, setup.mask_size, 0.0);
+            let rendered =
+                self.renderer
+                    .render(&reference.mesh, &coarse.pose, &target.intrinsics)?;
+            target.ignore_hidden(
+                &rendered.depth,
+                &observed,
+                self.config.hypotheses.depth_tolerance,
+            )?;
+        }
         let (features, features_ms) =
             self.align_features(&setup.align, frame, mask, reference, coarse, &target)?;
         let refiner = Refiner::new(setup.config)?;

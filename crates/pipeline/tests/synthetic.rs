@@ -65,15 +65,36 @@ fn deterministic_and_parallel_equals_sequential() {
         }
     }
     for (o, p) in scene.objects.iter().zip(&sequential) {
-        // Hypotheses: every view with a pose, plus 7 spins for objects that
-        // are not rotationally symmetric; the chosen one has the best score.
-        let spins = p
-            .hypotheses
-            .iter()
-            .filter(|h| matches!(h.source, HypothesisSource::Spin { .. }))
-            .count();
+        // Hypotheses: every view with a pose, then for each turned view
+        // (the most confident, and the best scoring when another) 7 spins
+        // for objects that are not rotationally symmetric, 2 flips and,
+        // on a supporting plane, the upright pose with its 7 spins; the
+        // chosen one has the best score.
+        let count =
+            |f: fn(&HypothesisSource) -> bool| p.hypotheses.iter().filter(|h| f(&h.source)).count();
+        let bases = count(|s| matches!(s, HypothesisSource::Flip { axis: 'x', .. }));
+        assert!(bases == 1 || bases == 2, "{bases}");
+        let spins = count(|s| matches!(s, HypothesisSource::Spin { .. }));
         let symmetric = matches!(o.category.name(), "bottle" | "bowl" | "can");
-        assert_eq!(spins, if symmetric { 0 } else { 7 }, "{}", o.category);
+        assert_eq!(
+            spins,
+            if symmetric { 0 } else { 7 * bases },
+            "{}",
+            o.category
+        );
+        assert_eq!(
+            count(|s| matches!(s, HypothesisSource::Flip { .. })),
+            2 * bases
+        );
+        let upright = count(|s| matches!(s, HypothesisSource::Upright { .. }));
+        assert_eq!(
+            upright,
+            if p.support_plane {
+                bases * if symmetric { 1 } else { 8 }
+            } else {
+                0
+            }
+        );
         let best = p
             .hypotheses
             .iter()

@@ -1,0 +1,160 @@
+//! The robust-pose parts of the coarse stage: the upright roll, warnings on
+//! suspicious inputs, and equivariance under a rolled camera.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::sync::Arc;
+
+use nalgebra::{Point3, Vector3};
+use universal6d_core::{DepthImage, Intrinsics, Mask, RgbImage, RgbdFrame};
+use universal6d_features2d::DenseDescriptor;
+use universal6d_pipeline::{Estimator, SMALL_MASK_PX, Warning, input_warnings, upright_roll};
+use universal6d_registration::support_plane;
+use universal6d_synth::{SceneConfig, generate, reference_instance};
+
+#[test]
+fn upright_roll_stands_the_ground_truth_up_axis_up() {
+    // For untilted objects the table's normal is the object's up axis: the
+    // roll found from the depth ring must turn the ground truth's up axis,
+    // projected at the object, to point straight up in the image. (This is
+    // not minus the camera's roll: off the image centre perspective tilts
+    // "up", by up to 30 degrees at 70 degrees elevation.)
+    let mut checked = 0;
+    for seed in 0..12 {
+        let scene = generate(seed, &SceneConfig::default()).unwrap();
+        let k = *scene.frame.intrinsics();
+        for o in scene.objects.iter().filter(|o| !o.tilted) {
+            let Some(plane) = support_plane(&scene.frame, &o.mask).unwrap() else {
+                continue;
+            };
+            if plane.inlier_share < 0.5 {
+                continue;
+            }
+            let Some(r) = upright_roll(&scene.frame, &o.mask, &plane.plane.normal) else {
+                continue;
+            };
+            let pts = scene.frame.masked_points(&o.mask).unwrap();
+            let c =
+                Point3::from(pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64);
+            let up = o.pose.rotation * Vector3::y();
+            let (x0, y0) = k.project(&c).unwrap();
+            let (x1, y1) = k.project(&(c + up * 0.05)).unwrap();
+            let want = -90.0 - (y1 - y0).atan2(x1 - x0).to_degrees();
+            let mut d = r - want;
+            d -= 360.0 * (d / 360.0).round();
+            assert!(
+                d.abs() < 5.0,
+                "seed {seed} {}: want {want:.1}, got {r:.1}",
+                o.id
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 20, "{checked}");
+}
+
+#[test]
+fn suspicious_inputs_are_named() {
+    let k = Intrinsics::new(200.0, 200.0, 40.0, 30.0, 80, 60).unwrap();
+    let frame = |d: f32| {
+        RgbdFrame::new(
+            RgbImage::filled(80, 60, [9; 3]),
+            DepthImage::filled(80, 60, d),
+            k,
+        )
+        .unwrap()
+    };
+    let inner = Mask::from_fn(80, 60, |u, v| {
+        (10..40).contains(&u) && (10..40).contains(&v)
+    });
+    assert_eq!(input_warnings(&frame(1.0), &inner), vec![]);
+    let at_border = Mask::from_fn(80, 60, |u, v| u < 30 && (10..40).contains(&v));
+    assert_eq!(
+        input_warnings(&frame(1.0), &at_border),
+        vec![Warning::MaskAtBorder]
+    );
+    let tiny = Mask::from_fn(80, 60, |u, v| {
+        (10..15).contains(&u) && (10..15).contains(&v)
+    });
+    assert_eq!(
+        input_warnings(&frame(1.0), &tiny),
+        vec![Warning::SmallMask { pixels: 25 }]
+    );
+    const { assert!(25 < SMALL_MASK_PX) };
+    let all = Mask::filled(80, 60, true);
+    let w = input_warnings(&frame(1.0), &all);
+    assert_eq!(w[0], Warning::MaskAtBorder);
+    assert!(
+        matches!(w[1], Warning::MaskCoversFrame { share } if share == 1.0),
+        "{w:?}"
+    );
+    // 65.535 m: a 16-bit sensor's invalid marker read as millimetres.
+    assert_eq!(
+        input_warnings(&frame(65.535), &inner),
+        vec![Warning::ImplausibleDepth {
+            median_m: f64::from(65.535f32)
+        }]
+    );
+    assert_eq!(
+        input_warnings(&frame(0.0), &inner),
+        vec![Warning::LittleDepth { valid_share: 0.0 }]
+    );
+    assert!(Warning::MaskAtBorder.to_string().contains("cut off"));
+}
+
+#[test]
+fn a_rolled_camera_gives_the_same_pose() {
+    // The frame rolled by 180 degrees is turned upright again before
+    // matching, by a roll 180 degrees larger, so the estimate is the same
+    // pose up to resampling.
+    let est = Estimator::builder()
+        .extractor(Arc::new(DenseDescriptor::default()))
+        .build()
+        .unwrap();
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let rolled = scene.frame.rolled(180.0).unwrap();
+    let mut symmetric = 0;
+    for o in &scene.objects {
+        let r = est
+            .reference(
+                reference_instance(&o.category, 0).unwrap(),
+                o.category.clone(),
+            )
+            .unwrap();
+        let a = est.estimate_coarse(&scene.frame, &o.mask, &r).unwrap();
+        let b = est
+            .estimate_coarse(&rolled.frame, &rolled.mask(&o.mask), &r)
+            .unwrap();
+        // The rolled frame is turned back by 180 degrees more, up to the
+        // plane fit (RANSAC on the remapped ring pixels draws other samples).
+        let mut d = b.upright_roll_deg.unwrap() - a.upright_roll_deg.unwrap_or(0.0) + 180.0;
+        d -= 360.0 * (d / 360.0).round();
+        assert!(
+            d.abs() < 5.0,
+            "{}: rolls {:?} and {:?}",
+            o.id,
+            a.upright_roll_deg,
+            b.upright_roll_deg
+        );
+        // Symmetric categories have no near-tied front and back: their
+        // axis and centre agree up to resampling.
+        if matches!(o.category.name(), "bottle" | "bowl" | "can") {
+            let b_back = rolled.pose_from_rolled(&b.pose);
+            let (ya, yb) = (
+                a.pose.rotation * Vector3::y(),
+                b_back.rotation * Vector3::y(),
+            );
+            let angle = ya.angle(&yb).to_degrees();
+            let shift = (a.pose.translation - b_back.translation).norm();
+            assert!(
+                angle < 5.0,
+                "{} {} vs rolled: {angle:.1} deg",
+                o.id,
+                o.category
+            );
+            assert!(shift < 0.01, "{} {shift} m", o.id);
+            symmetric += 1;
+        }
+    }
+    assert!(symmetric >= 1);
+}
