@@ -68,6 +68,9 @@ pub struct MethodArgs {
     /// Turn off the render-and-compare pose hypotheses.
     #[arg(long)]
     pub no_hypotheses: bool,
+    /// Use the target as shot: do not turn it upright on its supporting plane.
+    #[arg(long)]
+    pub no_upright: bool,
     /// Seed of RANSAC.
     #[arg(long, default_value_t = 0)]
     pub ransac_seed: u64,
@@ -99,12 +102,24 @@ pub struct TableArgs {
     /// Only the refinement's ablation rows (scaled ICP, w/o L_g, w/o deformation, lifted 2D features).
     #[arg(long, conflicts_with = "ablation")]
     pub refine_ablation: bool,
+    /// Coarse rows that add the robust-pose changes one at a time to the
+    /// first release (upright roll, flip and upright hypotheses,
+    /// occlusion-aware IoU, feature agreement).
+    #[arg(long)]
+    pub robust_ablation: bool,
     /// Write `gt.json` and one `<id>.json` per object (estimates of the main row) into this folder.
     #[arg(long)]
     pub output: Option<PathBuf>,
     /// Print each object's errors (main row) after the table.
     #[arg(long)]
     pub per_object: bool,
+    /// Perturb every frame, a comma-separated list printing one table per
+    /// item and a row per item: `none`, `roll=DEG` (camera rolled, exact
+    /// ray remap, ground truth rotated with it), `scale=F` (downsampled by F,
+    /// the object as from 1/F times as far) and `occlude=F` (each mask loses
+    /// the outer F of its column span). Example: `none,roll=90,scale=0.5,occlude=0.35`.
+    #[arg(long, default_value = "none")]
+    pub perturb: String,
 }
 
 #[derive(Debug, Args)]

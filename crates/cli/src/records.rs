@@ -56,6 +56,13 @@ pub struct EstimateRecord {
     pub confidence: f32,
     /// Per-stage timings.
     pub timings_ms: TimingsRecord,
+    /// Suspicious inputs (object cut off by the border, a tiny mask,
+    /// implausible depth...), one sentence each.
+    pub warnings: Vec<String>,
+    /// The camera roll (degrees) the target was turned upright by before
+    /// matching; absent when it was used as shot.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub upright_roll_deg: Option<f64>,
 }
 
 impl EstimateRecord {
@@ -80,6 +87,8 @@ impl EstimateRecord {
                 scoring: t.scoring_ms,
                 total: t.total_ms,
             },
+            warnings: e.warnings.iter().map(ToString::to_string).collect(),
+            upright_roll_deg: e.upright_roll_deg,
         }
     }
 }

@@ -9,13 +9,14 @@ use std::time::Instant;
 use universal6d_core::io::{load_depth, load_instance_ids, load_mesh, load_rgb, save_rgb};
 use universal6d_core::{Category, Intrinsics, Mask, Mesh, RgbdFrame};
 use universal6d_eval::{
-    AccuracyTable, COLUMNS, IouMode, NocsDataset, ObjectPose, ObjectResult, trivial_baseline,
+    AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, IouMode, NocsDataset, ObjectPose,
+    ObjectResult, Perturbation, parse_perturbations, trivial_baseline,
 };
 use universal6d_features2d::{DenseDescriptor, FeatureExtractor};
 use universal6d_features3d::Fpfh;
 use universal6d_pipeline::{
     AlignSource, Estimator, EstimatorConfig, HypothesisConfig, PoseEstimate, ReferenceModel,
-    RefinementSetup, Timings,
+    RefinementSetup, Timings, UprightConfig,
 };
 use universal6d_refine::{RefineTarget, icp_refine};
 use universal6d_synth::{SceneConfig, generate, reference_instance};
@@ -68,20 +69,43 @@ fn dinov2() -> Result<(Arc<dyn FeatureExtractor>, &'static str), String> {
     Err("built without the `onnx` feature".into())
 }
 
+/// A coarse configuration: iterations, hypotheses and the upright turn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Coarse {
+    iterations: usize,
+    hypotheses: HypothesisConfig,
+    upright: UprightConfig,
+}
+
+impl Coarse {
+    /// The configuration the command line asks for.
+    fn of(m: &MethodArgs) -> Self {
+        Self {
+            iterations: m.iterations,
+            hypotheses: if m.no_hypotheses {
+                HypothesisConfig::OFF
+            } else {
+                HypothesisConfig::default()
+            },
+            upright: if m.no_upright {
+                UprightConfig::OFF
+            } else {
+                UprightConfig::default()
+            },
+        }
+    }
+}
+
 fn estimator(
     ex: &Arc<dyn FeatureExtractor>,
     m: &MethodArgs,
-    iterations: usize,
-    hypotheses: bool,
+    c: Coarse,
     refine: Option<RefinementSetup>,
 ) -> Result<Estimator, CliError> {
     let mut config = EstimatorConfig {
-        iterations,
-        hypotheses: if hypotheses {
-            HypothesisConfig::default()
-        } else {
-            HypothesisConfig::OFF
-        },
+        iterations: c.iterations,
+        hypotheses: c.hypotheses,
+        upright: c.upright,
         ..EstimatorConfig::default()
     };
     config.ransac.seed = m.ransac_seed;
@@ -116,6 +140,13 @@ struct Row {
     label: String,
     kind: Kind,
     references: BTreeMap<String, ReferenceModel>,
+    /// One tally per perturbation.
+    tallies: Vec<Tally>,
+}
+
+/// What one row produced under one perturbation.
+#[derive(Default)]
+struct Tally {
     results: Vec<ObjectResult>,
     timings: Vec<Timings>,
     failures: usize,
@@ -134,10 +165,7 @@ impl Row {
             label,
             kind,
             references: BTreeMap::new(),
-            results: Vec::new(),
-            timings: Vec::new(),
-            failures: 0,
-            ids: Vec::new(),
+            tallies: Vec::new(),
         }
     }
 
@@ -202,41 +230,41 @@ impl Row {
         }
     }
 
-    /// Records one estimate (a failure counts as a miss in every column).
+    /// Records one estimate under perturbation `p` (a failure counts as a
+    /// miss in every column).
     fn record(
         &mut self,
+        p: usize,
         id: &str,
         gt: &ObjectPose,
         e: Result<PoseEstimate, CliError>,
     ) -> Option<PoseEstimate> {
-        self.ids.push(id.to_string());
+        if self.tallies.len() <= p {
+            self.tallies.resize_with(p + 1, Tally::default);
+        }
+        let label = &self.label;
+        let t = &mut self.tallies[p];
+        t.ids.push(id.to_string());
         match e {
             Ok(e) => {
                 let est = ObjectPose::new(gt.category.clone(), e.pose, e.extents);
-                self.results
+                t.results
                     .push(ObjectResult::new(gt, &est, IouMode::Corrected));
-                self.timings.push(e.timings);
+                t.timings.push(e.timings);
                 Some(e)
             }
             Err(err) => {
-                eprintln!(
-                    "\nwarning: {} failed on a {}: {}",
-                    self.label, gt.category, err.0
-                );
-                self.failures += 1;
-                self.results.push(miss(gt));
+                eprintln!("\nwarning: {label} failed on a {}: {}", gt.category, err.0);
+                t.failures += 1;
+                t.results.push(ObjectResult::miss(gt));
                 None
             }
         }
     }
-}
 
-fn miss(gt: &ObjectPose) -> ObjectResult {
-    ObjectResult {
-        category: gt.category.clone(),
-        iou: 0.0,
-        rot_deg: 180.0,
-        trans_cm: f64::INFINITY,
+    /// The tally of perturbation `p` (empty when nothing was recorded).
+    fn tally(&self, p: usize) -> Option<&Tally> {
+        self.tallies.get(p)
     }
 }
 
@@ -265,29 +293,113 @@ fn rows(
     m: &MethodArgs,
     table: &TableArgs,
 ) -> Result<(Vec<Row>, usize), CliError> {
-    let main = (m.iterations, !m.no_hypotheses);
-    let mut configs = vec![main];
-    if table.ablation {
-        for c in [(1, false), (2, false), (1, true), (2, true)] {
-            if !configs.contains(&c) {
-                configs.push(c);
-            }
-        }
-    }
-    let name = |(it, hyp): (usize, bool)| {
+    let main = Coarse::of(m);
+    let name = |c: &Coarse| {
+        let h = c.hypotheses;
+        let hyp = if h == HypothesisConfig::OFF {
+            String::new()
+        } else if h == HypothesisConfig::SPINS_ONLY {
+            " + spin hypotheses".to_string()
+        } else if h == HypothesisConfig::default() {
+            " + hypotheses".to_string()
+        } else {
+            format!(
+                " + spins{}{}{}",
+                if h.flips || h.upright {
+                    ", flips, upright"
+                } else {
+                    ""
+                },
+                if h.visible_iou { ", visible IoU" } else { "" },
+                if h.features { ", features" } else { "" },
+            )
+        };
         format!(
-            "{label}, {it} it.{}",
-            if hyp { " + hypotheses" } else { "" }
+            "{label}, {} it.{hyp}{}",
+            c.iterations,
+            if c.upright.enabled {
+                ", upright roll"
+            } else {
+                ""
+            }
         )
     };
+    let mut configs = vec![(name(&main), main)];
+    let mut add = |c: Coarse, label: Option<&str>| {
+        if !configs.iter().any(|(_, x)| *x == c) {
+            configs.push((label.map_or_else(|| name(&c), str::to_string), c));
+        }
+    };
+    if table.ablation {
+        for (iterations, h) in [(1, false), (2, false), (1, true), (2, true)] {
+            add(
+                Coarse {
+                    iterations,
+                    hypotheses: if h {
+                        HypothesisConfig::default()
+                    } else {
+                        HypothesisConfig::OFF
+                    },
+                    ..main
+                },
+                None,
+            );
+        }
+    }
+    if table.robust_ablation {
+        // Each step adds one change of the robust-pose work to the first release.
+        let first = HypothesisConfig::SPINS_ONLY;
+        let steps = [
+            (
+                first,
+                UprightConfig::OFF,
+                "first release (spins, no upright roll)",
+            ),
+            (first, UprightConfig::default(), "+ upright roll"),
+            (
+                HypothesisConfig {
+                    flips: true,
+                    upright: true,
+                    expand_top: true,
+                    ..first
+                },
+                UprightConfig::default(),
+                "+ flip and upright hypotheses, upright prior",
+            ),
+            (
+                HypothesisConfig {
+                    flips: true,
+                    upright: true,
+                    expand_top: true,
+                    visible_iou: true,
+                    ..first
+                },
+                UprightConfig::default(),
+                "+ occlusion-aware IoU",
+            ),
+            (
+                HypothesisConfig::default(),
+                UprightConfig::default(),
+                "+ feature agreement (default)",
+            ),
+        ];
+        for (hypotheses, upright, what) in steps {
+            let c = Coarse {
+                iterations: main.iterations,
+                hypotheses,
+                upright,
+            };
+            add(c, Some(&format!("{label}, {what}")));
+        }
+    }
     let mut rows = configs
         .into_iter()
-        .map(|c| {
-            let e = estimator(ex, m, c.0, c.1, None)?;
-            Ok(Row::new(name(c), Kind::Coarse(Box::new(e))))
+        .map(|(label, c)| {
+            let e = estimator(ex, m, c, None)?;
+            Ok(Row::new(label, Kind::Coarse(Box::new(e))))
         })
         .collect::<Result<Vec<_>, CliError>>()?;
-    let base = name(main);
+    let base = name(&main);
     let mut post: Vec<(String, Post)> = Vec::new();
     if table.ablation || table.refine_ablation {
         post.push((format!("{base} + scaled ICP"), Post::Icp));
@@ -375,46 +487,66 @@ fn peak_rss_mb() -> Option<f64> {
 
 fn fmt_row(label: &str, table: &AccuracyTable, extra: &str) -> String {
     format!(
-        "| {label} | {} | {} |{extra}\n",
+        "| {label} | {} | {} | {} |{extra}\n",
         table.per_category.values().map(|(n, _)| n).sum::<usize>(),
         table
             .mean
             .iter()
             .map(|v| format!("{v:.1}"))
             .collect::<Vec<_>>()
-            .join(" | ")
+            .join(" | "),
+        table.extra_cells()
     )
 }
 
-fn summary(baseline: &[ObjectResult], rows: &[Row], main_row: usize) -> String {
-    let mut s = format!(
-        "| method | n | {} | failed | features ms | other ms |\n|---|---|{}---|---|---|\n",
-        COLUMNS.join(" | "),
-        "---|".repeat(COLUMNS.len())
-    );
+fn table_header(first: &str, more: &[&str]) -> String {
+    let cols: Vec<&str> = COLUMNS.iter().chain(&EXTRA_COLUMNS).copied().collect();
+    format!(
+        "| {first} | n | {}{} |\n|---|---|{}\n",
+        cols.join(" | "),
+        more.iter().map(|m| format!(" | {m}")).collect::<String>(),
+        "---|".repeat(cols.len() + more.len())
+    )
+}
+
+const EMPTY: &Tally = &Tally {
+    results: Vec::new(),
+    timings: Vec::new(),
+    failures: 0,
+    ids: Vec::new(),
+};
+
+fn summary(baseline: &[ObjectResult], rows: &[Row], main_row: usize, p: usize) -> String {
+    let mut s = table_header("method", &["failed", "features ms", "other ms"]);
     s += &fmt_row(
         "trivial baseline",
         &AccuracyTable::new(baseline, IouMode::Corrected),
         " | | |",
     );
     for r in rows {
-        let n = r.timings.len().max(1) as f64;
-        let f = r.timings.iter().map(|t| t.features_ms).sum::<f64>() / n;
-        let o = r.timings.iter().map(|t| t.other_ms()).sum::<f64>() / n;
+        let t = r.tally(p).unwrap_or(EMPTY);
+        let n = t.timings.len().max(1) as f64;
+        let f = t.timings.iter().map(|t| t.features_ms).sum::<f64>() / n;
+        let o = t.timings.iter().map(|t| t.other_ms()).sum::<f64>() / n;
         s += &fmt_row(
             &r.label,
-            &AccuracyTable::new(&r.results, IouMode::Corrected),
-            &format!(" {} | {f:.0} | {o:.0} |", r.failures),
+            &AccuracyTable::new(&t.results, IouMode::Corrected),
+            &format!(" {} | {f:.0} | {o:.0} |", t.failures),
         );
     }
-    s += &format!("\n(mean over categories; {})\n", IouMode::Corrected);
+    s += &format!(
+        "\n(mean over categories; {}; flip: rotation error above {FLIP_DEG}°; mug handle°: median full rotation error of mugs whose handle is visible)\n",
+        IouMode::Corrected
+    );
     if let Some(main) = rows.get(main_row) {
-        let n = main.timings.len().max(1) as f64;
-        let mean = |g: fn(&Timings) -> f64| main.timings.iter().map(g).sum::<f64>() / n;
+        let mt = main.tally(p).unwrap_or(EMPTY);
+        let n = mt.timings.len().max(1) as f64;
+        let mean = |g: fn(&Timings) -> f64| mt.timings.iter().map(g).sum::<f64>() / n;
         s += &format!(
-            "\n{} per category:\n{}",
+            "\ntrivial baseline per category:\n{}\n{} per category:\n{}",
+            AccuracyTable::new(baseline, IouMode::Corrected).to_markdown("category"),
             main.label,
-            AccuracyTable::new(&main.results, IouMode::Corrected).to_markdown("category")
+            AccuracyTable::new(&mt.results, IouMode::Corrected).to_markdown("category")
         );
         s += &format!(
             "\ntime per object ({}): total {:.0} ms = features {:.0} + render {:.0} + correspond {:.0} + ransac {:.0} + scoring {:.0} + refine {:.0} (+ rest); non-network share {:.1} %\n",
@@ -429,9 +561,49 @@ fn summary(baseline: &[ObjectResult], rows: &[Row], main_row: usize) -> String {
             100.0 * mean(Timings::other_ms) / mean(|t| t.total_ms).max(1e-9),
         );
     }
-    if let Some(mb) = peak_rss_mb() {
-        s += &format!("peak resident memory: {mb:.0} MB\n");
+    s
+}
+
+/// One row per perturbation for the baseline and the main row, then both
+/// pooled over the perturbations.
+fn perturbation_summary(ev: &Evaluation<'_>) -> String {
+    let main = &ev.rows[ev.main_row];
+    let mut s = format!(
+        "\nper perturbation ({}; baseline first):\n{}",
+        main.label,
+        table_header("perturbation", &[])
+    );
+    let (mut all_b, mut all_m) = (Vec::new(), Vec::new());
+    for (p, pert) in ev.perturbations.iter().enumerate() {
+        let b = &ev.baseline[p];
+        let m = &main.tally(p).unwrap_or(EMPTY).results;
+        s += &fmt_row(
+            &format!("{pert}, trivial baseline"),
+            &AccuracyTable::new(b, IouMode::Corrected),
+            "",
+        );
+        s += &fmt_row(
+            &format!("{pert}"),
+            &AccuracyTable::new(m, IouMode::Corrected),
+            "",
+        );
+        all_b.extend(b.iter().cloned());
+        all_m.extend(m.iter().cloned());
     }
+    s += &fmt_row(
+        "pooled, trivial baseline",
+        &AccuracyTable::new(&all_b, IouMode::Corrected),
+        "",
+    );
+    s += &fmt_row(
+        "**pooled**",
+        &AccuracyTable::new(&all_m, IouMode::Corrected),
+        "",
+    );
+    s += &format!(
+        "\npooled per category:\n{}",
+        AccuracyTable::new(&all_m, IouMode::Corrected).to_markdown("category")
+    );
     s
 }
 
@@ -499,9 +671,12 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
         .parse()
         .unwrap_or(Category::Other(a.category.clone()));
     let (ex, _) = backend(m.features)?;
-    let est = estimator(&ex, m, m.iterations, !m.no_hypotheses, refinement(m))?;
+    let est = estimator(&ex, m, Coarse::of(m), refinement(m))?;
     let reference = est.reference(load_reference(&a.reference)?, category.clone())?;
     let e = est.estimate(&frame, &mask, &reference)?;
+    for w in &e.warnings {
+        eprintln!("warning: {w}");
+    }
     write_json(&a.output, &EstimateRecord::new("", category.name(), &e))?;
     eprintln!(
         "wrote {} (scale {:.3} m, confidence {:.3}, {:.0} ms)",
@@ -530,48 +705,89 @@ fn reference_dir_loader(dir: &Path) -> impl Fn(&Category) -> Result<Mesh, CliErr
 struct Evaluation<'a> {
     rows: Vec<Row>,
     main_row: usize,
-    baseline: Vec<ObjectResult>,
-    gts: Vec<GtRecord>,
+    perturbations: Vec<Perturbation>,
+    /// Per perturbation: the baseline's results and the ground truth.
+    baseline: Vec<Vec<ObjectResult>>,
+    gts: Vec<Vec<GtRecord>>,
     table: &'a TableArgs,
+}
+
+/// One object of a frame: its mask, ground truth and id.
+struct Target<'a> {
+    mask: &'a Mask,
+    gt: ObjectPose,
+    id: String,
 }
 
 impl<'a> Evaluation<'a> {
     fn new(m: &MethodArgs, table: &'a TableArgs) -> Result<Self, CliError> {
+        let perturbations =
+            parse_perturbations(&table.perturb).map_err(|e| CliError(format!("--perturb: {e}")))?;
         let (ex, label) = backend(m.features)?;
         let (rows, main_row) = rows(&ex, label, m, table)?;
+        let n = perturbations.len();
         Ok(Self {
             rows,
             main_row,
-            baseline: Vec::new(),
-            gts: Vec::new(),
+            perturbations,
+            baseline: vec![Vec::new(); n],
+            gts: (0..n).map(|_| Vec::new()).collect(),
             table,
         })
     }
 
-    /// The baseline and every row on one object; the main row's estimate
-    /// is written to `<output>/<id>.json`.
+    /// The folder of perturbation `p`'s per-object files: `--output` itself
+    /// when the frames are evaluated as shot only, else a subfolder per
+    /// perturbation.
+    fn output_dir(&self, p: usize) -> Option<PathBuf> {
+        let dir = self.table.output.as_ref()?;
+        Some(if self.perturbations == [Perturbation::None] {
+            dir.clone()
+        } else {
+            dir.join(self.perturbations[p].to_string().replace([' ', '='], "_"))
+        })
+    }
+
+    /// Every perturbation of one frame: the baseline and every row on each
+    /// object; the main row's estimates are written to `<output>/<id>.json`.
+    fn frame(
+        &mut self,
+        frame: &RgbdFrame,
+        objects: &[Target<'_>],
+        reference: &dyn Fn(&Category) -> Result<Mesh, CliError>,
+    ) -> Result<(), CliError> {
+        let inputs: Vec<(&Mask, &ObjectPose)> = objects.iter().map(|o| (o.mask, &o.gt)).collect();
+        for p in 0..self.perturbations.len() {
+            let perturbed = self.perturbations[p].apply(frame, &inputs)?;
+            for ((mask, gt), o) in perturbed.objects.iter().zip(objects) {
+                self.object(p, &perturbed.frame, mask, gt, &o.id, reference)?;
+            }
+        }
+        Ok(())
+    }
+
     fn object(
         &mut self,
+        p: usize,
         frame: &RgbdFrame,
         mask: &Mask,
         gt: &ObjectPose,
         id: &str,
         reference: &dyn Fn(&Category) -> Result<Mesh, CliError>,
     ) -> Result<(), CliError> {
-        self.baseline
-            .push(match trivial_baseline(frame, mask, &gt.category) {
-                Ok(b) => ObjectResult::new(gt, &b, IouMode::Corrected),
-                Err(_) => miss(gt),
-            });
-        self.gts
-            .push(GtRecord::new(id, gt.category.name(), &gt.pose, &gt.extents));
+        self.baseline[p].push(match trivial_baseline(frame, mask, &gt.category) {
+            Ok(b) => ObjectResult::new(gt, &b, IouMode::Corrected),
+            Err(_) => ObjectResult::miss(gt),
+        });
+        self.gts[p].push(GtRecord::new(id, gt.category.name(), &gt.pose, &gt.extents));
+        let dir = self.output_dir(p);
         let mut coarse: Option<PoseEstimate> = None;
         for ri in 0..self.rows.len() {
             self.rows[ri].ensure_reference(&gt.category, reference)?;
             let (main, row) = (&self.rows[0], &self.rows[ri]);
             let result = row.estimate(main, frame, mask, &gt.category, coarse.as_ref());
-            let e = self.rows[ri].record(id, gt, result);
-            if let (true, Some(dir), Some(e)) = (ri == self.main_row, &self.table.output, &e) {
+            let e = self.rows[ri].record(p, id, gt, result);
+            if let (true, Some(dir), Some(e)) = (ri == self.main_row, &dir, &e) {
                 let record = EstimateRecord::new(id, gt.category.name(), e);
                 write_json(&dir.join(format!("{}.json", file_stem(id))), &record)?;
             }
@@ -582,17 +798,32 @@ impl<'a> Evaluation<'a> {
         Ok(())
     }
 
-    /// Writes `gt.json` and prints the header, the table and (on request)
-    /// the per-object errors.
+    /// Writes `gt.json` and prints the header, the tables (one per
+    /// perturbation, then the per-perturbation summary) and (on request) the
+    /// per-object errors.
     fn finish(self, header: &str) -> Result<(), CliError> {
         eprintln!();
-        if let Some(dir) = &self.table.output {
-            write_json(&dir.join("gt.json"), &self.gts)?;
+        for p in 0..self.perturbations.len() {
+            if let Some(dir) = self.output_dir(p) {
+                write_json(&dir.join("gt.json"), &self.gts[p])?;
+            }
         }
-        println!("{header}, {} objects\n", self.baseline.len());
-        print!("{}", summary(&self.baseline, &self.rows, self.main_row));
-        if self.table.per_object {
-            print!("{}", per_object_lines(&self.rows[self.main_row]));
+        for (p, pert) in self.perturbations.iter().enumerate() {
+            println!("{header}, {} objects, {pert}\n", self.baseline[p].len());
+            print!(
+                "{}",
+                summary(&self.baseline[p], &self.rows, self.main_row, p)
+            );
+            if self.table.per_object {
+                print!("{}", per_object_lines(&self.rows[self.main_row], p));
+            }
+            println!();
+        }
+        if self.perturbations.len() > 1 {
+            print!("{}", perturbation_summary(&self));
+        }
+        if let Some(mb) = peak_rss_mb() {
+            println!("peak resident memory: {mb:.0} MB");
         }
         Ok(())
     }
@@ -618,21 +849,31 @@ pub fn eval_nocs(
     let progress = Progress::new(ds.len());
     for i in 0..ds.len() {
         let f = ds.frame(i)?;
-        for o in &f.objects {
-            let id = format!("{}_{}", file_stem(&f.id), o.instance_id);
-            ev.object(&f.frame, &o.mask, &o.gt, &id, &loader)?;
-        }
+        let targets: Vec<Target<'_>> = f
+            .objects
+            .iter()
+            .map(|o| Target {
+                mask: &o.mask,
+                gt: o.gt.clone(),
+                id: format!("{}_{}", file_stem(&f.id), o.instance_id),
+            })
+            .collect();
+        ev.frame(&f.frame, &targets, &loader)?;
         progress.tick(i + 1, &f.id);
     }
     ev.finish(&format!("NOCS {split} ({} frames)", ds.len()))
 }
 
-/// Per-object errors of the main row.
-fn per_object_lines(main: &Row) -> String {
+/// Per-object errors of the main row under perturbation `p`.
+fn per_object_lines(main: &Row, p: usize) -> String {
     let mut s = format!("\nper object ({}):\n", main.label);
-    for (id, r) in main.ids.iter().zip(&main.results) {
+    let t = main.tally(p).unwrap_or(EMPTY);
+    for (id, r) in t.ids.iter().zip(&t.results) {
+        let handle = r
+            .handle_rot_deg
+            .map_or(String::new(), |h| format!("  handle-aware {h:.1} deg"));
         s += &format!(
-            "  {id:<24} {:<7} rotation {:>6.1} deg  translation {:>5.1} cm  3D IoU {:.2}\n",
+            "  {id:<24} {:<7} rotation {:>6.1} deg  translation {:>5.1} cm  3D IoU {:.2}{handle}\n",
             r.category.name(),
             r.rot_deg,
             r.trans_cm,
@@ -664,10 +905,20 @@ pub fn bench_synthetic(
     let progress = Progress::new(scenes as usize);
     for (k, s) in (seed..seed + scenes).enumerate() {
         let scene = generate(s, &cfg)?;
-        for o in &scene.objects {
-            let gt = ObjectPose::new(o.category.clone(), o.pose, o.extents);
-            ev.object(&scene.frame, &o.mask, &gt, &o.id, loader)?;
-        }
+        let targets: Vec<Target<'_>> = scene
+            .objects
+            .iter()
+            .map(|o| {
+                let mut gt = ObjectPose::new(o.category.clone(), o.pose, o.extents);
+                gt.handle_visible = o.handle_visible;
+                Target {
+                    mask: &o.mask,
+                    gt,
+                    id: o.id.clone(),
+                }
+            })
+            .collect();
+        ev.frame(&scene.frame, &targets, loader)?;
         progress.tick(k + 1, &format!("scene {s}"));
     }
     let refs = reference_dir.map_or("procedural instances (seed 0)".to_string(), |d| {
@@ -681,7 +932,7 @@ pub fn bench_synthetic(
 /// `universal6d demo`.
 pub fn demo(seed: u64, m: &MethodArgs, output: &Path) -> Result<(), CliError> {
     let (ex, label) = backend(m.features)?;
-    let est = estimator(&ex, m, m.iterations, !m.no_hypotheses, refinement(m))?;
+    let est = estimator(&ex, m, Coarse::of(m), refinement(m))?;
     let scene = generate(seed, &SceneConfig::default())?;
     println!(
         "demo: generated scene {seed} ({} objects, camera elevation {:.0} deg, roll {:.0} deg), features: {label}",
@@ -693,7 +944,8 @@ pub fn demo(seed: u64, m: &MethodArgs, output: &Path) -> Result<(), CliError> {
     let mut img = scene.frame.color().clone();
     let mut results = Vec::new();
     for o in &scene.objects {
-        let gt = ObjectPose::new(o.category.clone(), o.pose, o.extents);
+        let mut gt = ObjectPose::new(o.category.clone(), o.pose, o.extents);
+        gt.handle_visible = o.handle_visible;
         overlay::draw_box(&mut img, &o.pose, &o.extents, &k, overlay::RED);
         let reference = est.reference(reference_instance(&o.category, 0)?, o.category.clone())?;
         match est.estimate(&scene.frame, &o.mask, &reference) {
@@ -716,7 +968,7 @@ pub fn demo(seed: u64, m: &MethodArgs, output: &Path) -> Result<(), CliError> {
             }
             Err(e) => {
                 println!("  {:<7} failed: {e}", o.category.name());
-                results.push(miss(&gt));
+                results.push(ObjectResult::miss(&gt));
             }
         }
     }

@@ -151,6 +151,56 @@ fn bench_synthetic_runs_with_the_baseline_first() {
 }
 
 #[test]
+fn perturbations_print_a_row_each_and_bad_ones_exit_2() {
+    let o = cli()
+        .args([
+            "bench",
+            "synthetic",
+            "--scenes",
+            "1",
+            "--seed",
+            "5",
+            "--features",
+            "descriptor",
+            "--no-refine",
+            "--perturb",
+            "none,roll=90,occlude=0.35",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // One table per perturbation, then baseline and method rows per perturbation.
+    for p in ["as shot", "roll=90", "occlude=0.35"] {
+        assert!(stdout.contains(&format!("objects, {p}\n")), "{p}: {stdout}");
+        assert!(
+            stdout.contains(&format!("| {p}, trivial baseline |")),
+            "{p}: {stdout}"
+        );
+        assert!(stdout.contains(&format!("| {p} |")), "{p}: {stdout}");
+    }
+    assert!(stdout.contains("| **pooled** |"), "{stdout}");
+    assert!(stdout.contains("| flip % | mug handle° (n) |"), "{stdout}");
+    let o = cli()
+        .args([
+            "bench",
+            "synthetic",
+            "--scenes",
+            "1",
+            "--perturb",
+            "scale=3",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.starts_with("error: --perturb: ") && err.contains("scale=3"),
+        "{err}"
+    );
+}
+
+#[test]
 fn bad_input_is_one_line_and_exit_code_2() {
     let o = cli()
         .args([
