@@ -59,6 +59,27 @@ pub use pointcloud::PointCloud;
 pub use roll::{Rolled, roll_rotation};
 pub use sim3::{Sim3, rotation_angle};
 
+/// The median of `values` (sorted in place; the mean of the two middle
+/// values for an even count); `None` when empty.
+///
+/// ```
+/// let mut v = [3.0, 1.0, 4.0, 2.0];
+/// assert_eq!(universal6d_core::median(&mut v), Some(2.5));
+/// assert_eq!(universal6d_core::median(&mut []), None);
+/// ```
+pub fn median(values: &mut [f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    })
+}
+
 /// Re-export of the linear-algebra crate used in public signatures.
 pub use nalgebra;
 

@@ -1,5 +1,5 @@
 use nalgebra::Point3;
-use universal6d_core::{DepthImage, Mask, RgbdFrame};
+use universal6d_core::{DepthImage, Mask, RgbdFrame, median};
 use universal6d_features2d::FeatureMap;
 use universal6d_render::Rendering;
 
@@ -31,19 +31,6 @@ impl Default for LiftConfig {
             min_valid_pixels: 3,
         }
     }
-}
-
-fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
 }
 
 /// Integer pixels whose centres fall in a cell's footprint.

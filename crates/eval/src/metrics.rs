@@ -224,27 +224,14 @@ pub struct FlipStats {
     pub handle_median_deg: Option<(f64, usize)>,
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
-
 impl FlipStats {
     fn of(rs: &[&ObjectResult]) -> Self {
         let n = rs.len().max(1) as f64;
-        let handles: Vec<f64> = rs.iter().filter_map(|r| r.handle_rot_deg).collect();
+        let mut handles: Vec<f64> = rs.iter().filter_map(|r| r.handle_rot_deg).collect();
         let count = handles.len();
         Self {
             flip_pct: 100.0 * rs.iter().filter(|r| r.rot_deg > FLIP_DEG).count() as f64 / n,
-            handle_median_deg: median(handles).map(|m| (m, count)),
+            handle_median_deg: universal6d_core::median(&mut handles).map(|m| (m, count)),
         }
     }
 

@@ -448,16 +448,20 @@ fn expansions(
         )
     };
     let (pose, conf) = (base.pose, base.confidence);
-    let mut out = Vec::new();
-    for k in 1..=spins {
-        let degrees = 360.0 * k as f64 / (spins + 1) as f64;
-        out.push((
-            HypothesisSource::Spin { view, degrees },
-            pose.compose(&turn(Vector3::y_axis(), degrees)),
-            conf,
-            view,
-        ));
-    }
+    // Turns of `p` about its up axis, from the `first`-th of `spins + 1`.
+    let spun = |p: &Sim3, first: usize, source: &dyn Fn(f64) -> HypothesisSource| {
+        (first..=spins)
+            .map(|k| {
+                let degrees = 360.0 * k as f64 / (spins + 1) as f64;
+                let turned = p.compose(&turn(Vector3::y_axis(), degrees));
+                (source(degrees), turned, conf, view)
+            })
+            .collect::<Vec<Candidate>>()
+    };
+    let mut out = spun(&pose, 1, &|degrees| HypothesisSource::Spin {
+        view,
+        degrees,
+    });
     if hyp.flips {
         for (axis, a) in [('x', Vector3::x_axis()), ('z', Vector3::z_axis())] {
             out.push((
@@ -477,15 +481,10 @@ fn expansions(
             rotation: align * pose.rotation,
             ..pose
         };
-        for k in 0..=spins {
-            let degrees = 360.0 * k as f64 / (spins + 1) as f64;
-            out.push((
-                HypothesisSource::Upright { view, degrees },
-                stood.compose(&turn(Vector3::y_axis(), degrees)),
-                conf,
-                view,
-            ));
-        }
+        out.extend(spun(&stood, 0, &|degrees| HypothesisSource::Upright {
+            view,
+            degrees,
+        }));
     }
     out
 }

@@ -178,14 +178,7 @@ impl HypothesisConfig {
     pub const SPINS_ONLY: Self = Self {
         per_view: true,
         spins: 7,
-        compare_size: 96,
-        depth_tolerance: 0.02,
-        flips: false,
-        upright: false,
-        features: false,
-        visible_iou: false,
-        expand_top: false,
-        local_fit: 0,
+        ..Self::OFF
     };
 
     /// Whether any scoring happens.
