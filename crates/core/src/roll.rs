@@ -50,21 +50,24 @@ impl Rolled {
     /// Remaps any image of the source frame's size (for example a mask)
     /// into the rolled frame; pixels that come from outside are `fill`.
     pub fn remap<T: Clone>(&self, image: &Image<T>, fill: T) -> Image<T> {
-        let (w, h) = self.size;
-        let src = image.as_slice();
-        let data = self
-            .map
-            .iter()
-            .map(|&i| src.get(i as usize).cloned().unwrap_or_else(|| fill.clone()))
-            .collect();
-        // The map has exactly width x height entries.
-        Image::from_vec(w, h, data).unwrap_or_else(|_| Image::filled(0, 0, fill))
+        remap(&self.map, self.size, image, fill)
     }
 
     /// Remaps a mask of the source frame (outside pixels are `false`).
     pub fn mask(&self, mask: &Mask) -> Mask {
         self.remap(mask, false)
     }
+}
+
+/// `image` through `map` (a source index per output pixel) onto a `size` canvas.
+fn remap<T: Clone>(map: &[u32], (w, h): (u32, u32), image: &Image<T>, fill: T) -> Image<T> {
+    let src = image.as_slice();
+    let data = map
+        .iter()
+        .map(|&i| src.get(i as usize).cloned().unwrap_or_else(|| fill.clone()))
+        .collect();
+    // The map has exactly w x h entries.
+    Image::from_vec(w, h, data).unwrap_or_else(|_| Image::filled(0, 0, fill))
 }
 
 impl RgbdFrame {
@@ -169,33 +172,9 @@ impl RgbdFrame {
                 }
             }
         }
-        let remap = |map: &[u32]| {
-            let color: Vec<[u8; 3]> = map
-                .iter()
-                .map(|&i| {
-                    self.color()
-                        .as_slice()
-                        .get(i as usize)
-                        .copied()
-                        .unwrap_or([0; 3])
-                })
-                .collect();
-            let depth: Vec<f32> = map
-                .iter()
-                .map(|&i| {
-                    self.depth()
-                        .as_slice()
-                        .get(i as usize)
-                        .copied()
-                        .unwrap_or(0.0)
-                })
-                .collect();
-            (color, depth)
-        };
-        let (color, depth) = remap(&map);
         let frame = RgbdFrame::new(
-            Image::from_vec(w, h, color)?,
-            Image::from_vec(w, h, depth)?,
+            remap(&map, (w, h), self.color(), [0; 3]),
+            remap(&map, (w, h), self.depth(), 0.0),
             out,
         )?;
         Ok(Rolled {

@@ -140,21 +140,9 @@ impl Perturbation {
                     f64::from(k.width) / f64::from(w),
                     f64::from(k.height) / f64::from(h),
                 );
-                let centre = |i: u32, j: u32| {
-                    (
-                        ((f64::from(i) + 0.5) * sx).floor() as u32,
-                        ((f64::from(j) + 0.5) * sy).floor() as u32,
-                    )
-                };
-                let nearest = |img: &Image<_>, fill| {
-                    Image::from_fn(w, h, |i, j| {
-                        let (u, v) = centre(i, j);
-                        img.get(u, v).copied().unwrap_or(fill)
-                    })
-                };
-                let depth = nearest(frame.depth(), 0.0f32);
+                let depth = nearest(frame.depth(), w, h, sx, sy, 0.0f32);
                 let color = box_filter(frame.color(), w, h, sx, sy);
-                let objects = objects_as(&|m, g| (nearest_mask(m, w, h, sx, sy), g.clone()));
+                let objects = objects_as(&|m, g| (nearest(m, w, h, sx, sy, false), g.clone()));
                 Perturbed {
                     frame: RgbdFrame::new(color, depth, k2)?,
                     objects,
@@ -172,11 +160,13 @@ impl Perturbation {
     }
 }
 
-fn nearest_mask(m: &Mask, w: u32, h: u32, sx: f64, sy: f64) -> Mask {
-    Mask::from_fn(w, h, |i, j| {
+/// A `w x h` image taking, per pixel, the source pixel under its centre
+/// (`sx`, `sy` source pixels per output pixel).
+fn nearest<T: Copy>(img: &Image<T>, w: u32, h: u32, sx: f64, sy: f64, fill: T) -> Image<T> {
+    Image::from_fn(w, h, |i, j| {
         let u = ((f64::from(i) + 0.5) * sx).floor() as u32;
         let v = ((f64::from(j) + 0.5) * sy).floor() as u32;
-        m.get(u, v).copied().unwrap_or(false)
+        img.get(u, v).copied().unwrap_or(fill)
     })
 }
 

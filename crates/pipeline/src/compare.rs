@@ -39,22 +39,22 @@ use universal6d_render::{Renderer, Rendering, ViewPlan};
 
 use crate::PipelineError;
 
-/// A reference view as the scorer reads it: where its camera is, its
-/// rendering and its L2-normalised features.
+/// A reference view as the scorer reads it: its camera, its depth (for
+/// the visibility test), its L2-normalised features and its camera centre
+/// in object coordinates.
 #[derive(Debug, Clone)]
 pub(crate) struct FieldView {
-    pub(crate) plan: ViewPlan,
-    pub(crate) render: Rendering,
-    pub(crate) features: FeatureMap,
-    /// Camera centre in object coordinates.
-    pub(crate) centre: Point3<f64>,
+    plan: ViewPlan,
+    depth: DepthImage,
+    features: FeatureMap,
+    centre: Point3<f64>,
 }
 
 impl FieldView {
     pub(crate) fn new(plan: &ViewPlan, render: &Rendering, features: &FeatureMap) -> Self {
         Self {
             plan: *plan,
-            render: render.clone(),
+            depth: render.depth.clone(),
             features: features.normalized(),
             centre: plan.pose.inverse().apply(&Point3::origin()),
         }
@@ -145,7 +145,6 @@ impl CompareTarget {
         let mut cells = Vec::new();
         if let Some(tmap) = tmap {
             let fg = tmap.downsample_mask(mask, 0.5);
-            let norm = tmap.normalized();
             let scale = f64::from(size) / f64::from(side);
             for gy in 0..tmap.grid_height() {
                 for gx in 0..tmap.grid_width() {
@@ -158,8 +157,13 @@ impl CompareTarget {
                     if u < 0.0 || v < 0.0 || u >= f64::from(size) || v >= f64::from(size) {
                         continue;
                     }
-                    if let Some(f) = norm.feature_at(i) {
-                        cells.push((u as u32, v as u32, f.to_vec()));
+                    if let Some(f) = tmap.feature_at(i) {
+                        let n = dot(f, f).sqrt();
+                        let f = f
+                            .iter()
+                            .map(|x| if n > 0.0 { x / n } else { 0.0 })
+                            .collect();
+                        cells.push((u as u32, v as u32, f));
                     }
                 }
             }
@@ -284,12 +288,7 @@ impl CompareTarget {
                 if !view.plan.intrinsics.contains(x, y) {
                     continue;
                 }
-                let d = view
-                    .render
-                    .depth
-                    .get(x as u32, y as u32)
-                    .copied()
-                    .unwrap_or(0.0);
+                let d = view.depth.get(x as u32, y as u32).copied().unwrap_or(0.0);
                 // Visible in that view: the z-buffer holds this very point.
                 if !DepthImage::is_valid_depth(d)
                     || (f64::from(d) - pc.z).abs() > 0.02 * view.plan.pose.scale

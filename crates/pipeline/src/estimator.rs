@@ -914,7 +914,8 @@ impl Estimator {
             chosen = argmax(&scored).unwrap_or(chosen);
             timings.scoring_ms += ms(t);
         } else {
-            hypotheses.extend(expand(best.0, best.1));
+            // Scoring is off only without spins, flips or upright poses:
+            // the hypotheses are the views' poses.
             scored.extend(
                 hypotheses
                     .iter()

@@ -184,17 +184,10 @@ impl Estimator {
         let start = Instant::now();
         let mut target = RefineTarget::from_frame(frame, mask, setup.mask_size, setup.max_points)?;
         if setup.occlusion_aware {
-            let bbox = mask.bounding_box().ok_or(PipelineError::EmptyMask)?;
-            let (_, window) = crop_intrinsics(frame.intrinsics(), bbox, 0.15, setup.mask_size)?;
-            let observed = frame.depth().resample_window(window, setup.mask_size, 0.0);
             let rendered =
                 self.renderer
                     .render(&reference.mesh, &coarse.pose, &target.intrinsics)?;
-            target.ignore_hidden(
-                &rendered.depth,
-                &observed,
-                self.config.hypotheses.depth_tolerance,
-            )?;
+            target.ignore_hidden(&rendered.depth, self.config.hypotheses.depth_tolerance)?;
         }
         let (features, features_ms) =
             self.align_features(&setup.align, frame, mask, reference, coarse, &target)?;

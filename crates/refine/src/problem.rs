@@ -57,6 +57,9 @@ pub struct RefineTarget {
     pub intrinsics: Intrinsics,
     /// The mask resampled into the crop, row-major.
     pub mask: Vec<bool>,
+    /// The frame's depth resampled into the crop, row-major (0 where
+    /// invalid or outside the frame; empty when not known).
+    pub depth: Vec<f32>,
     /// Crop pixels outside the mask that may hide the object (see
     /// [`RefineTarget::ignore_hidden`]); empty: none. The silhouette term
     /// does not count them and the Chamfer term does not pull visible
@@ -83,6 +86,7 @@ impl RefineTarget {
             .ok_or_else(|| RefineError::NoTarget("the mask is empty".into()))?;
         let (intrinsics, window) = crop_intrinsics(frame.intrinsics(), bbox, 0.15, size)?;
         let crop = mask.resample_window(window, size, false);
+        let depth = frame.depth().resample_window(window, size, 0.0).into_vec();
         let eroded = mask.grown(-2);
         let mut pts = frame.masked_points(&eroded)?;
         if pts.len() < 10 {
@@ -99,40 +103,41 @@ impl RefineTarget {
             points,
             intrinsics,
             mask: crop.as_slice().to_vec(),
+            depth,
             ignore: Vec::new(),
         })
     }
 
     /// Marks the crop pixels outside the mask where the object rendered at
     /// the coarse pose (`rendered`, a depth image in the crop's intrinsics,
-    /// 0 where empty) is not contradicted by the observed depth `observed`
-    /// (the frame's depth resampled into the crop): the observed surface is
-    /// in front of the rendered one or at its depth (within `tolerance`
-    /// metres), so an occluder or a truncated mask may hide it there. A
-    /// rendered pixel whose observed surface lies behind it, or that has no
-    /// depth, stays a background pixel.
+    /// 0 where empty) is not contradicted by the observed depth
+    /// ([`RefineTarget::depth`]): the observed surface is in front of the
+    /// rendered one or at its depth (within `tolerance` metres), so an
+    /// occluder or a truncated mask may hide it there. A rendered pixel
+    /// whose observed surface lies behind it, or that has no depth, stays a
+    /// background pixel.
     ///
     /// # Errors
-    /// [`RefineError::NoTarget`] when the images do not match the crop.
+    /// [`RefineError::NoTarget`] when the rendering or the observed depth
+    /// does not match the crop.
     pub fn ignore_hidden(
         &mut self,
         rendered: &universal6d_core::DepthImage,
-        observed: &universal6d_core::DepthImage,
         tolerance: f64,
     ) -> Result<(), RefineError> {
         let n = self.mask.len();
-        if rendered.as_slice().len() != n || observed.as_slice().len() != n {
+        if rendered.as_slice().len() != n || self.depth.len() != n {
             return Err(RefineError::NoTarget(format!(
-                "occlusion images have {} and {} pixels, the crop {n}",
+                "the rendering has {} pixels and the observed depth {}, the crop {n}",
                 rendered.as_slice().len(),
-                observed.as_slice().len()
+                self.depth.len()
             )));
         }
         use universal6d_core::DepthImage;
         self.ignore = self
             .mask
             .iter()
-            .zip(rendered.as_slice().iter().zip(observed.as_slice()))
+            .zip(rendered.as_slice().iter().zip(&self.depth))
             .map(|(&m, (&r, &o))| {
                 !m && DepthImage::is_valid_depth(r)
                     && DepthImage::is_valid_depth(o)

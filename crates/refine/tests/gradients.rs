@@ -228,6 +228,7 @@ fn total_gradient_matches_finite_differences_for_every_parameter() {
         mask: (0..96 * 96)
             .map(|i| (i % 96) > 28 && (i % 96) < 70 && i / 96 > 24 && i / 96 < 68)
             .collect(),
+        depth: Vec::new(),
         ignore: Vec::new(),
     };
     let cfg = RefineConfig {
