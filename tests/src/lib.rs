@@ -68,13 +68,36 @@ pub fn scratch_dir(name: &str) -> std::io::Result<PathBuf> {
     Ok(dir)
 }
 
+/// The model cache, provisioned through the same code path as the
+/// command line ([`universal6d_features2d::models::provision`]: downloads
+/// on first use unless `UNIVERSAL6D_OFFLINE` is set; a file lock makes
+/// parallel tests fetch once). Under CI a failure is a test failure;
+/// elsewhere `None` with the reason printed.
+///
+/// # Panics
+/// Under CI, when the models cannot be provisioned.
+#[allow(clippy::panic)]
+pub fn models() -> Option<universal6d_features2d::models::ModelPaths> {
+    use universal6d_features2d::models::{Provision, cache_dir, provision};
+    match provision(&cache_dir(), Provision::with_offline(false), &mut |line| {
+        eprintln!("models: {line}");
+    }) {
+        Ok(p) => Some(p),
+        Err(e) if std::env::var_os("CI").is_some() => panic!("CI needs DINOv2: {e}"),
+        Err(e) => {
+            eprintln!("SKIPPED DINOv2: {e}");
+            None
+        }
+    }
+}
+
 /// DINOv2 ViT-S/14 at `block` and `size` through ONNX Runtime, when built
-/// with the `onnx` feature and provisioned (`universal6d-models fetch`).
-/// Under CI a missing model is a failure; elsewhere `None` with the reason
+/// with the `onnx` feature, from [`models`]. Under CI a model that cannot
+/// be provisioned or loaded is a failure; elsewhere `None` with the reason
 /// printed.
 ///
 /// # Panics
-/// Under CI, when the model cannot be loaded.
+/// Under CI, when the model cannot be provisioned or loaded.
 #[allow(clippy::panic)]
 pub fn dinov2(
     block: usize,
@@ -82,9 +105,10 @@ pub fn dinov2(
 ) -> Option<Box<dyn universal6d_features2d::FeatureExtractor>> {
     #[cfg(feature = "onnx")]
     {
-        match universal6d_features2d::OnnxVit::new(universal6d_features2d::OnnxVitConfig::dinov2(
-            block, size,
-        )) {
+        let paths = models()?;
+        let mut config = universal6d_features2d::OnnxVitConfig::dinov2(block, size);
+        config.model = paths.prepared;
+        match universal6d_features2d::OnnxVit::new(config) {
             Ok(v) => Some(Box::new(v)),
             Err(e) if std::env::var_os("CI").is_some() => panic!("CI needs DINOv2: {e}"),
             Err(e) => {

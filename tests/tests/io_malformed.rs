@@ -41,8 +41,9 @@ fn eight_bit_grey_depth_is_rejected() {
     image::GrayImage::new(8, 8).save(&p).unwrap();
     let e = load_depth(&p, 0.001).unwrap_err();
     assert!(matches!(e, CoreError::ImageFormat { .. }), "{e}");
+    // A zero depth scale is a bad argument, not a bad file.
     let e = load_depth(&p, 0.0).unwrap_err();
-    assert!(matches!(e, CoreError::ImageFormat { .. }), "{e}");
+    assert!(matches!(e, CoreError::InvalidSetting { .. }), "{e}");
     let p16 = dir.join("mask16.png");
     image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(4, 4)
         .save(&p16)
@@ -83,12 +84,26 @@ fn obj_errors_name_the_problem() {
     let e = load_mesh(&no_faces).unwrap_err();
     assert!(matches!(e, CoreError::InvalidMesh { .. }), "{e}");
 
-    let nan = write(&dir, "nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n");
+    // The file's line, not an index after tobj's re-indexing.
+    let nan = write(
+        &dir,
+        "nan.obj",
+        "# a comment\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 0\nf 1 2 3\nf 2 3 4\n",
+    );
     match load_mesh(&nan) {
-        Err(CoreError::InvalidMesh { reason, .. }) => assert!(reason.contains("positions[1]")),
-        Err(CoreError::MeshParse { .. }) => {}
+        Err(CoreError::InvalidMesh { reason, .. }) => {
+            assert_eq!(
+                reason,
+                "line 5: vertex `v nan 0 0` has a non-finite coordinate"
+            );
+        }
         other => panic!("NaN vertex accepted: {other:?}"),
     }
+    let e = load_mesh(&dir).unwrap_err().to_string();
+    assert!(
+        e.contains("is a folder") && !e.contains("unknown mesh format"),
+        "{e}"
+    );
     let garbage = write(&dir, "garbage.obj", "v a b c\nf 1 2 3\n");
     assert!(load_mesh(&garbage).is_err());
 }
@@ -197,6 +212,23 @@ fn mismatched_sizes_and_bad_intrinsics() {
         e,
         CoreError::InvalidIntrinsics { field: "fy", .. }
     ));
+    // A focal length of 10^9 is finite and positive: the message says why it is refused.
+    let e = Intrinsics::new(1e9, 500.0, 16.0, 16.0, 32, 32)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("10^7") && !e.contains("finite positive"), "{e}");
+    let e = load_depth("any.png", 0.0).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            CoreError::InvalidSetting {
+                name: "depth scale",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(!e.to_string().contains("pixel format"), "{e}");
     let e = Mesh::new(vec![Point3::origin(); 3], vec![]).unwrap_err();
     assert!(matches!(e, CoreError::InvalidMesh { .. }));
 }

@@ -5,23 +5,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test helpers may fail loudly
 
 use universal6d_core::RgbImage;
-use universal6d_features2d::models::{ModelPaths, cache_dir};
+use universal6d_features2d::models::ModelPaths;
 use universal6d_features2d::{CropRect, FeatureExtractor, Features2dError, OnnxVit, OnnxVitConfig};
 use universal6d_tests::scratch_dir;
 
 fn provisioned() -> Option<ModelPaths> {
-    let p = ModelPaths::in_dir(&cache_dir());
-    if p.complete() {
-        return Some(p);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!(
-            "CI must run `universal6d-models fetch` first ({} missing)",
-            p.prepared.display()
-        );
-    }
-    eprintln!("SKIPPED: models not provisioned");
-    None
+    universal6d_tests::models()
 }
 
 #[test]
@@ -30,7 +19,7 @@ fn missing_runtime_and_model_name_the_fix() {
     cfg.runtime = "/nonexistent/libonnxruntime.so".into();
     let e = OnnxVit::new(cfg).unwrap_err().to_string();
     assert!(
-        e.contains("universal6d-models") && e.contains("/nonexistent"),
+        e.contains("universal6d models fetch") && e.contains("/nonexistent"),
         "{e}"
     );
     let mut cfg = OnnxVitConfig::dinov2(9, 224);

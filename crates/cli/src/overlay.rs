@@ -19,10 +19,10 @@ fn box_edges(pose: &Sim3, extents: &Vector3<f64>, k: &Intrinsics) -> Vec<((f64, 
     let mut edges = Vec::with_capacity(12);
     for i in 0..8usize {
         for b in [1usize, 2, 4] {
-            if i & b == 0 {
-                if let (Some(a), Some(c)) = (k.project(&corner(i)), k.project(&corner(i | b))) {
-                    edges.push((a, c));
-                }
+            if i & b == 0
+                && let (Some(a), Some(c)) = (k.project(&corner(i)), k.project(&corner(i | b)))
+            {
+                edges.push((a, c));
             }
         }
     }
@@ -30,10 +30,11 @@ fn box_edges(pose: &Sim3, extents: &Vector3<f64>, k: &Intrinsics) -> Vec<((f64, 
 }
 
 fn plot(img: &mut RgbImage, x: i64, y: i64, c: [u8; 3]) {
-    if x >= 0 && y >= 0 {
-        if let Some(p) = img.get_mut(x as u32, y as u32) {
-            *p = c;
-        }
+    if x >= 0
+        && y >= 0
+        && let Some(p) = img.get_mut(x as u32, y as u32)
+    {
+        *p = c;
     }
 }
 

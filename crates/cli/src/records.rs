@@ -134,6 +134,32 @@ pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), CliError> {
         .map_err(|e| CliError(format!("{}: cannot write: {e}", path.display())))
 }
 
+/// Fails now, not after a long estimate, when `path` cannot be written: a
+/// folder, or a place where the file cannot be created. Leaves no file
+/// behind that was not there.
+pub fn check_writable(path: &Path) -> Result<(), CliError> {
+    if path.is_dir() {
+        return Err(CliError(format!(
+            "{}: is a folder; --output needs a file name such as out.json",
+            path.display()
+        )));
+    }
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CliError(format!("{}: cannot create folder: {e}", dir.display())))?;
+    }
+    let existed = path.exists();
+    std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(path)
+        .map_err(|e| CliError(format!("{}: cannot write: {e}", path.display())))?;
+    if !existed {
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(())
+}
+
 /// A file name for an object id (path separators replaced).
 pub fn file_stem(id: &str) -> String {
     id.replace(['/', '\\'], "_")

@@ -7,66 +7,43 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use universal6d_core::io::{load_depth, load_instance_ids, load_mesh, load_rgb, save_rgb};
-use universal6d_core::{Category, Intrinsics, Mask, Mesh, RgbdFrame};
+use universal6d_core::{Category, DepthImage, Intrinsics, Mask, Mesh, RgbdFrame};
 use universal6d_eval::{
     AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, IouMode, NocsDataset, ObjectPose,
     ObjectResult, Perturbation, parse_perturbations, trivial_baseline,
 };
-use universal6d_features2d::{DenseDescriptor, FeatureExtractor};
+use universal6d_features2d::FeatureExtractor;
 use universal6d_features3d::Fpfh;
 use universal6d_pipeline::{
-    AlignSource, Estimator, EstimatorConfig, HypothesisConfig, PoseEstimate, ReferenceModel,
-    RefinementSetup, Timings, UprightConfig,
+    AlignSource, Backend, Estimator, EstimatorConfig, HypothesisConfig, PoseEstimate, Provision,
+    ReferenceModel, RefinementSetup, Timings, UprightConfig, choose_backend,
 };
 use universal6d_refine::{RefineTarget, icp_refine};
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
-use crate::records::{EstimateRecord, GtRecord, file_stem, write_json};
+use crate::records::{EstimateRecord, GtRecord, check_writable, file_stem, write_json};
 use crate::{Align, CliError, Features, MethodArgs, TableArgs, overlay};
 
-const PROVISION: &str =
-    "cargo run --release -p universal6d-features2d --bin universal6d-models -- fetch";
-
-/// The 2D feature backend and its label.
-fn backend(f: Features) -> Result<(Arc<dyn FeatureExtractor>, &'static str), CliError> {
-    let descriptor = || -> (Arc<dyn FeatureExtractor>, &'static str) {
-        (
-            Arc::new(DenseDescriptor::default()),
-            "descriptor (classical fallback)",
-        )
+/// The 2D feature backend and its label: DINOv2, provisioned on first use
+/// (progress on stderr), unless `--features descriptor`; the descriptor only
+/// when provisioning is impossible, with the reason and the fix.
+fn backend(m: &MethodArgs) -> Result<(Arc<dyn FeatureExtractor>, String), CliError> {
+    let choice = match m.features {
+        Features::Auto => Backend::Auto,
+        Features::Dinov2 => Backend::Dinov2,
+        Features::Descriptor => Backend::Descriptor,
     };
-    match f {
-        Features::Descriptor => Ok(descriptor()),
-        Features::Dinov2 => dinov2().map_err(|e| {
-            CliError(format!(
-                "DINOv2 is not available: {e}; provision it with `{PROVISION}`"
-            ))
-        }),
-        Features::Auto => Ok(dinov2().unwrap_or_else(|e| {
-            eprintln!(
-                "note: DINOv2 is not available ({e}); using the classical descriptor, \
-                 which is much less accurate. Provision DINOv2 with `{PROVISION}`."
-            );
-            descriptor()
-        })),
+    let chosen = choose_backend(choice, Provision::with_offline(m.offline), &mut |line| {
+        eprintln!("models: {line}");
+    })
+    .map_err(|e| CliError(format!("DINOv2 is not available: {e}")))?;
+    if let Some(why) = &chosen.fallback {
+        eprintln!(
+            "note: {why}\nnote: using the classical descriptor instead, which is much less accurate \
+             (`--features dinov2` makes this an error)"
+        );
     }
-}
-
-#[cfg(feature = "onnx")]
-fn dinov2() -> Result<(Arc<dyn FeatureExtractor>, &'static str), String> {
-    universal6d_features2d::OnnxVit::new(universal6d_features2d::OnnxVitConfig::dinov2(9, 224))
-        .map(|v| {
-            (
-                Arc::new(v) as Arc<dyn FeatureExtractor>,
-                "DINOv2 ViT-S/14 b9@224",
-            )
-        })
-        .map_err(|e| e.to_string())
-}
-
-#[cfg(not(feature = "onnx"))]
-fn dinov2() -> Result<(Arc<dyn FeatureExtractor>, &'static str), String> {
-    Err("built without the `onnx` feature".into())
+    Ok((chosen.extractor, chosen.label))
 }
 
 /// A coarse configuration: iterations, hypotheses and the upright turn.
@@ -109,6 +86,7 @@ fn estimator(
         ..EstimatorConfig::default()
     };
     config.ransac.seed = m.ransac_seed;
+    config.max_depth_m = m.max_depth_m;
     let mut b = Estimator::builder().extractor(ex.clone()).config(config);
     if let Some(r) = refine {
         b = b.refinement(r);
@@ -116,13 +94,17 @@ fn estimator(
     Ok(b.build()?)
 }
 
-/// A reference mesh normalised to the NOCS frame (centred, unit diagonal).
+/// A reference mesh, checked to have an extent (the estimator normalises it
+/// to the NOCS frame itself).
 fn load_reference(path: &Path) -> Result<Mesh, CliError> {
     let mesh = load_mesh(path)?;
-    Ok(mesh
-        .normalized()
-        .map_err(|e| CliError(format!("{}: {e}", path.display())))?
-        .0)
+    if !mesh.aabb().is_some_and(|b| b.diagonal() > 0.0) {
+        return Err(CliError(format!(
+            "{}: the mesh has no extent (all vertices at one point); a reference mesh needs a shape",
+            path.display()
+        )));
+    }
+    Ok(mesh)
 }
 
 /// What a row adds on top of the main coarse estimate.
@@ -460,7 +442,7 @@ impl Progress {
 
     fn tick(&self, done: usize, what: &str) {
         let step = (self.total / 10).max(1);
-        if !self.tty && done % step != 0 && done != self.total {
+        if !self.tty && !done.is_multiple_of(step) && done != self.total {
             return;
         }
         let el = self.start.elapsed().as_secs_f64();
@@ -643,48 +625,124 @@ fn parse_intrinsics(s: &str, w: u32, h: u32) -> Result<Intrinsics, CliError> {
     Ok(Intrinsics::from_pixel_center_integer(fx, fy, cx, cy, w, h)?)
 }
 
-/// `universal6d estimate`.
-pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
-    let color = load_rgb(&a.color)?;
-    let depth = load_depth(&a.depth, a.depth_scale as f32)?;
-    let ids = load_instance_ids(&a.mask)?;
-    let mask = ids.map(|v| match a.mask_id {
-        Some(k) => *v == k,
-        None => *v > 0,
-    });
+/// The object mask of an id mask: `id`, or without one the single value
+/// other than the background values 0 and 255.
+fn select_mask(
+    ids: &universal6d_core::Image<u8>,
+    id: Option<u8>,
+    path: &Path,
+) -> Result<Mask, CliError> {
+    let id = match id {
+        Some(k) => k,
+        None => {
+            let mut present = [false; 256];
+            for v in ids.as_slice() {
+                present[usize::from(*v)] = true;
+            }
+            let found: Vec<usize> = (1..255).filter(|&v| present[v]).collect();
+            match found[..] {
+                [k] => k as u8,
+                [] => {
+                    return Err(CliError(format!(
+                        "{}: the mask has no foreground (only 0 and 255, which are background)",
+                        path.display()
+                    )));
+                }
+                _ => {
+                    return Err(CliError(format!(
+                        "{}: the mask holds instance ids {found:?}; choose one with --mask-id",
+                        path.display()
+                    )));
+                }
+            }
+        }
+    };
+    let mask = ids.map(|v| *v == id);
     if mask.count() == 0 {
         return Err(CliError(format!(
-            "{}: the mask selects no pixel{}",
-            a.mask.display(),
-            if a.mask_id.is_some() {
-                " with that --mask-id"
-            } else {
-                " (for instance-id masks pass --mask-id K)"
-            }
+            "{}: no pixel has --mask-id {id}",
+            path.display()
         )));
     }
+    Ok(mask)
+}
+
+/// `universal6d estimate`. Every input is checked before the estimate,
+/// which takes seconds: the output path, the depth under the mask.
+pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
+    let start = Instant::now();
+    let step = |what: &str| eprintln!("[{:>5.1} s] {what}", start.elapsed().as_secs_f64());
+    if !(a.depth_scale.is_finite() && a.depth_scale > 0.0) {
+        return Err(CliError(format!(
+            "--depth-scale {}: must be a positive number of metres per depth unit (0.001 for millimetres)",
+            a.depth_scale
+        )));
+    }
+    check_writable(&a.output)?;
+    let color = load_rgb(&a.color)?;
+    let depth = load_depth(&a.depth, a.depth_scale as f32)?;
+    let mask = select_mask(&load_instance_ids(&a.mask)?, a.mask_id, &a.mask)?;
     let (w, h) = color.size();
     let k = parse_intrinsics(&a.intrinsics, w, h)?;
     let frame = RgbdFrame::new(color, depth, k)?;
+    frame.check_mask(&mask)?;
+    let under: Vec<f32> = frame
+        .depth()
+        .as_slice()
+        .iter()
+        .zip(mask.as_slice())
+        .filter(|(d, m)| **m && DepthImage::is_valid_depth(**d))
+        .map(|(d, _)| *d)
+        .collect();
+    if !under.iter().any(|d| f64::from(*d) <= m.max_depth_m) {
+        let beyond = if under.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " ({} pixels are beyond --max-depth-m {} m, e.g. a sensor's invalid marker)",
+                under.len(),
+                m.max_depth_m
+            )
+        };
+        return Err(CliError(format!(
+            "{}: no pixel under the mask has valid depth{beyond}; check the depth image and --depth-scale",
+            a.depth.display()
+        )));
+    }
     let category: Category = a
         .category
         .parse()
         .unwrap_or(Category::Other(a.category.clone()));
-    let (ex, _) = backend(m.features)?;
+    let (ex, label) = backend(m)?;
+    step(&format!("features: {label}"));
     let est = estimator(&ex, m, Coarse::of(m), refinement(m))?;
-    let reference = est.reference(load_reference(&a.reference)?, category.clone())?;
+    let mesh = load_reference(&a.reference)?;
+    step(&format!(
+        "reference {}: {} vertices, {} triangles; rendering and extracting its views",
+        a.reference.display(),
+        mesh.positions.len(),
+        mesh.triangles.len()
+    ));
+    let reference = est
+        .reference(mesh, category.clone())
+        .map_err(|e| CliError(format!("{}: {e}", a.reference.display())))?;
+    step(&format!(
+        "estimating ({} mask pixels; coarse stage{})",
+        mask.count(),
+        if m.no_refine { "" } else { ", then refinement" }
+    ));
     let e = est.estimate(&frame, &mask, &reference)?;
     for w in &e.warnings {
         eprintln!("warning: {w}");
     }
     write_json(&a.output, &EstimateRecord::new("", category.name(), &e))?;
-    eprintln!(
-        "wrote {} (scale {:.3} m, confidence {:.3}, {:.0} ms)",
+    step(&format!(
+        "wrote {} (scale {:.3} m, confidence {:.3}, estimate {:.0} ms)",
         a.output.display(),
         e.pose.scale,
         e.confidence,
         e.timings.total_ms
-    );
+    ));
     Ok(())
 }
 
@@ -723,8 +781,8 @@ impl<'a> Evaluation<'a> {
     fn new(m: &MethodArgs, table: &'a TableArgs) -> Result<Self, CliError> {
         let perturbations =
             parse_perturbations(&table.perturb).map_err(|e| CliError(format!("--perturb: {e}")))?;
-        let (ex, label) = backend(m.features)?;
-        let (rows, main_row) = rows(&ex, label, m, table)?;
+        let (ex, label) = backend(m)?;
+        let (rows, main_row) = rows(&ex, &label, m, table)?;
         let n = perturbations.len();
         Ok(Self {
             rows,
@@ -847,8 +905,16 @@ pub fn eval_nocs(
     let mut ev = Evaluation::new(m, table)?;
     let loader = reference_dir_loader(reference_dir);
     let progress = Progress::new(ds.len());
+    let mut skipped = 0;
     for i in 0..ds.len() {
         let f = ds.frame(i)?;
+        for sk in &f.skipped {
+            eprintln!(
+                "note: {}: {} ({}) not evaluated",
+                f.id, sk.reason, sk.category
+            );
+        }
+        skipped += f.skipped.len();
         let targets: Vec<Target<'_>> = f
             .objects
             .iter()
@@ -861,7 +927,12 @@ pub fn eval_nocs(
         ev.frame(&f.frame, &targets, &loader)?;
         progress.tick(i + 1, &f.id);
     }
-    ev.finish(&format!("NOCS {split} ({} frames)", ds.len()))
+    let skipped = if skipped > 0 {
+        format!(", {skipped} listed objects not evaluated (see the notes above)")
+    } else {
+        String::new()
+    };
+    ev.finish(&format!("NOCS {split} ({} frames{skipped})", ds.len()))
 }
 
 /// Per-object errors of the main row under perturbation `p`.
@@ -894,6 +965,12 @@ pub fn bench_synthetic(
     if scenes == 0 {
         return Err(CliError("--scenes must be at least 1".into()));
     }
+    let Some(end) = seed.checked_add(scenes) else {
+        return Err(CliError(format!(
+            "--seed {seed} with --scenes {scenes} runs past the largest seed {}; use a smaller --seed",
+            u64::MAX
+        )));
+    };
     let mut ev = Evaluation::new(m, table)?;
     let procedural = |c: &Category| -> Result<Mesh, CliError> { Ok(reference_instance(c, 0)?) };
     let from_dir = reference_dir.map(reference_dir_loader);
@@ -903,7 +980,7 @@ pub fn bench_synthetic(
     };
     let cfg = SceneConfig::default();
     let progress = Progress::new(scenes as usize);
-    for (k, s) in (seed..seed + scenes).enumerate() {
+    for (k, s) in (seed..end).enumerate() {
         let scene = generate(s, &cfg)?;
         let targets: Vec<Target<'_>> = scene
             .objects
@@ -931,7 +1008,7 @@ pub fn bench_synthetic(
 
 /// `universal6d demo`.
 pub fn demo(seed: u64, m: &MethodArgs, output: &Path) -> Result<(), CliError> {
-    let (ex, label) = backend(m.features)?;
+    let (ex, label) = backend(m)?;
     let est = estimator(&ex, m, Coarse::of(m), refinement(m))?;
     let scene = generate(seed, &SceneConfig::default())?;
     println!(

@@ -94,7 +94,11 @@ impl Intrinsics {
                 Err(CoreError::InvalidIntrinsics {
                     field,
                     value,
-                    hint: "a focal length must be a finite positive number of pixels",
+                    hint: if value.is_finite() && value >= 1e7 {
+                        "a focal length above 10^7 pixels is not a real camera's (is it in other units?)"
+                    } else {
+                        "a focal length must be a finite positive number of pixels"
+                    },
                 })
             }
         };
@@ -105,7 +109,7 @@ impl Intrinsics {
                 return Err(CoreError::InvalidIntrinsics {
                     field,
                     value,
-                    hint: "the principal point must be a finite pixel coordinate",
+                    hint: "the principal point must be a finite pixel coordinate within 10^7 pixels",
                 });
             }
         }

@@ -22,6 +22,16 @@ pub enum CoreError {
         /// What the decoder reported.
         reason: String,
     },
+    /// A setting (an argument, not a file) is out of range.
+    #[error("{name} = {value} is invalid: expected {expected}")]
+    InvalidSetting {
+        /// The setting.
+        name: &'static str,
+        /// Its value.
+        value: String,
+        /// What is valid.
+        expected: &'static str,
+    },
     /// An image has a pixel format the loader does not accept.
     #[error("image {path} has pixel format {found}; {expected}")]
     ImageFormat {

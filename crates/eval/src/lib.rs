@@ -58,7 +58,7 @@ pub use metrics::{
     AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, FlipStats, IouMode, ObjectPose, ObjectResult,
     iou_3d, pose_errors,
 };
-pub use nocs::{GtSource, NocsDataset, NocsFrame, NocsObject, load_frame};
+pub use nocs::{GtSource, NocsDataset, NocsFrame, NocsObject, Skipped, load_frame};
 pub use perturb::{Perturbation, Perturbed, parse_perturbations};
 pub use pickle::{PickleObject, load_gt_pickle};
 

@@ -65,6 +65,41 @@ pub struct NocsFrame {
     pub frame: RgbdFrame,
     /// Objects of the six NOCS categories with ground truth.
     pub objects: Vec<NocsObject>,
+    /// Objects of the six categories that could not be evaluated, and why
+    /// (listed in `meta.txt` or the GT pickle but absent from the mask).
+    pub skipped: Vec<Skipped>,
+}
+
+/// An object [`load_frame`] could not evaluate.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Skipped {
+    /// Its instance id in `meta.txt` (`None` for a GT-pickle entry that
+    /// matched no instance).
+    pub instance_id: Option<u8>,
+    /// Its category.
+    pub category: Category,
+    /// Why.
+    pub reason: String,
+}
+
+/// The instances of `meta` of a NOCS category without a pixel in the mask.
+fn absent_from_mask(
+    meta: &[universal6d_core::io::NocsInstance],
+    masks: &std::collections::BTreeMap<u8, Mask>,
+) -> Vec<Skipped> {
+    meta.iter()
+        .filter_map(|m| {
+            let category = m.category.clone()?;
+            (!masks.contains_key(&m.instance_id)).then(|| Skipped {
+                instance_id: Some(m.instance_id),
+                category,
+                reason: format!(
+                    "instance {} is listed in meta.txt but has no pixel in mask.png",
+                    m.instance_id
+                ),
+            })
+        })
+        .collect()
 }
 
 /// A split of a NOCS-layout dataset: its frames, loaded on demand.
@@ -215,6 +250,7 @@ pub fn load_frame(
         .join(split)
         .join(format!("results_{split}_{scene}_{stem}.pkl"));
     let mut objects = Vec::new();
+    let mut skipped = absent_from_mask(&meta, &masks);
     if pickle.is_file() {
         let gts = load_gt_pickle(&pickle)?;
         for g in gts {
@@ -231,7 +267,17 @@ pub fn load_frame(
                     (iou, m, mask)
                 })
                 .max_by(|a, b| a.0.total_cmp(&b.0));
-            let Some((_, m, mask)) = best else { continue };
+            let Some((_, m, mask)) = best else {
+                skipped.push(Skipped {
+                    instance_id: None,
+                    category: g.category.clone(),
+                    reason: format!(
+                        "the GT pickle has a {} with no instance of its class in mask.png",
+                        g.category
+                    ),
+                });
+                continue;
+            };
             objects.push(NocsObject {
                 instance_id: m.instance_id,
                 category: g.category.clone(),
@@ -247,7 +293,12 @@ pub fn load_frame(
                 fit_inliers: 1.0,
             });
         }
-        return Ok(NocsFrame { id, frame, objects });
+        return Ok(NocsFrame {
+            id,
+            frame,
+            objects,
+            skipped,
+        });
     }
     let coord = load_rgb(sibling(prefix, "coord.png"))?;
     for inst in meta {
@@ -319,7 +370,12 @@ pub fn load_frame(
             fit_inliers: r.inliers.len() as f64 / corr.len().max(1) as f64,
         });
     }
-    Ok(NocsFrame { id, frame, objects })
+    Ok(NocsFrame {
+        id,
+        frame,
+        objects,
+        skipped,
+    })
 }
 
 /// Metric extents from a NOCS `<model>.txt` (its first three numbers);

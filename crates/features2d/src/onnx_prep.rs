@@ -237,7 +237,7 @@ pub fn prepare_vit(
         .collect();
     if let Some(missing) = outputs.iter().find(|o| !produced.contains(o.as_str())) {
         return Err(Features2dError::Onnx(format!(
-            "no node produces `{missing}`; list candidates with `universal6d-models inspect`"
+            "no node produces `{missing}`; list candidates with `universal6d models inspect`"
         )));
     }
     let input_exists = graph.iter().filter(|f| f.number == 11).any(|f| {

@@ -43,7 +43,7 @@ pub struct OnnxVitConfig {
 }
 
 impl OnnxVitConfig {
-    /// DINOv2 ViT-S/14 from the cache made by `universal6d-models fetch`,
+    /// DINOv2 ViT-S/14 from the cache [`crate::models::provision`] fills,
     /// reading the tokens after `block` (8–11 are exposed) at `input_size`.
     pub fn dinov2(block: usize, input_size: u32) -> Self {
         let paths = ModelPaths::in_dir(&cache_dir());
@@ -79,8 +79,8 @@ impl std::fmt::Debug for OnnxVit {
 
 fn missing(what: &str, path: &Path) -> Features2dError {
     Features2dError::Onnx(format!(
-        "{what} not found at {}: run `cargo run --release -p universal6d-features2d --bin universal6d-models -- fetch` \
-         (or set UNIVERSAL6D_HOME / ORT_DYLIB_PATH)",
+        "{what} not found at {}: run `universal6d models fetch`, or call \
+         `universal6d_features2d::models::provision` (or set UNIVERSAL6D_HOME / ORT_DYLIB_PATH)",
         path.display()
     ))
 }
@@ -113,7 +113,7 @@ impl OnnxVit {
     pub fn new(config: OnnxVitConfig) -> Result<Self, Features2dError> {
         if config.patch == 0
             || config.input_size < config.patch
-            || config.input_size % config.patch != 0
+            || !config.input_size.is_multiple_of(config.patch)
         {
             return Err(Features2dError::Onnx(format!(
                 "input_size {} must be a positive multiple of the patch size {}",

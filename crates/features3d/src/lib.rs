@@ -75,7 +75,7 @@ impl PointFeatures {
     /// # Errors
     /// [`Features3dError::InvalidInput`] when `data.len()` is not a multiple of `dims > 0`.
     pub fn new(dims: usize, data: Vec<f32>) -> Result<Self, Features3dError> {
-        if dims == 0 || data.len() % dims != 0 {
+        if dims == 0 || !data.len().is_multiple_of(dims) {
             return Err(Features3dError::InvalidInput(format!(
                 "{} values are not rows of {dims}",
                 data.len()

@@ -51,7 +51,7 @@ fn model_err(path: &Path, e: &dyn std::fmt::Display) -> Features3dError {
 
 impl OnnxPointNet {
     /// Loads `model` with the ONNX Runtime library at `runtime` (the one
-    /// `universal6d-models fetch` provisions:
+    /// `universal6d models fetch` (or `universal6d_features2d::models::provision`) provisions:
     /// `universal6d_features2d::models::ModelPaths::in_dir(&cache_dir()).runtime`).
     /// `output` names the feature output (`None`: the first output).
     ///
@@ -117,7 +117,7 @@ impl OnnxPointNet {
         })
     }
 
-    /// The runtime library provisioned by `universal6d-models fetch`.
+    /// The runtime library in the model cache (`universal6d models fetch`).
     pub fn provisioned_runtime() -> PathBuf {
         universal6d_features2d::models::ModelPaths::in_dir(
             &universal6d_features2d::models::cache_dir(),

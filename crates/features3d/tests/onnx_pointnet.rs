@@ -22,18 +22,23 @@ fn data(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// ONNX Runtime from the model cache, provisioned on first use through the
+/// same code path as the command line.
 fn runtime() -> Option<PathBuf> {
-    let r = OnnxPointNet::provisioned_runtime();
-    if r.is_file() {
-        return Some(r);
+    use universal6d_features2d::models::{Provision, cache_dir, provision};
+    match provision(&cache_dir(), Provision::with_offline(false), &mut |l| {
+        eprintln!("models: {l}");
+    }) {
+        Ok(p) => Some(p.runtime),
+        Err(e) => {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "CI needs ONNX Runtime: {e}"
+            );
+            eprintln!("SKIPPED: {e}");
+            None
+        }
     }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "CI needs ONNX Runtime at {}: run universal6d-models fetch",
-        r.display()
-    );
-    eprintln!("SKIPPED: no ONNX Runtime at {}", r.display());
-    None
 }
 
 #[test]

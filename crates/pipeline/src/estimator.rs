@@ -24,10 +24,19 @@ use crate::{EstimatorConfig, PipelineError, RefinementDiagnostics, RefinementSet
 /// threads.
 #[derive(Debug, Clone)]
 pub struct ReferenceModel {
-    /// The reference mesh (object frame: NOCS-canonical).
+    /// The reference mesh, normalised to the NOCS frame (centred on its
+    /// box, unit diagonal): the frame every estimated pose maps from.
     pub mesh: Mesh,
     /// Its category.
     pub category: Category,
+    /// Normalised to original mesh coordinates: a pose `p` of the
+    /// normalised mesh is `p * normalization.inverse()` for the mesh as
+    /// loaded.
+    pub normalization: Sim3,
+    /// The feature backends that built the views ([`Estimator::feature_name`]).
+    pub extractor: String,
+    /// What is suspicious about the mesh; copied into every estimate.
+    pub warnings: Vec<Warning>,
     views: Vec<(ViewPlan, Rendering, FeatureMap)>,
     /// The views as the hypothesis scorer reads them.
     field: Vec<FieldView>,
@@ -110,10 +119,27 @@ pub enum Warning {
         valid_share: f64,
     },
     /// The median depth under the mask is outside what RGB-D sensors
-    /// measure (0.1 to 10 m).
+    /// measure (0.1 m to [`EstimatorConfig::max_depth_m`]).
     ImplausibleDepth {
         /// Median depth, metres.
         median_m: f64,
+    },
+    /// Pixels under the mask had depth beyond [`EstimatorConfig::max_depth_m`]
+    /// (a sensor's invalid marker such as 65535 read as 65.5 m) and were
+    /// treated as missing.
+    DepthBeyondMax {
+        /// Mask pixels affected.
+        pixels: usize,
+        /// The maximum, metres.
+        max_m: f64,
+    },
+    /// The reference mesh can hardly describe a shape: fewer than 4
+    /// triangles, or flat (its thinnest box side under 1 % of its diagonal).
+    DegenerateReference {
+        /// Its triangles.
+        triangles: usize,
+        /// Thinnest box side over the diagonal.
+        thinness: f64,
     },
 }
 
@@ -139,7 +165,17 @@ impl std::fmt::Display for Warning {
             ),
             Self::ImplausibleDepth { median_m } => write!(
                 f,
-                "the median depth under the mask is {median_m:.2} m, outside 0.1-10 m: check the depth scale"
+                "the median depth under the mask is {median_m:.2} m, outside what RGB-D sensors measure: check the depth scale"
+            ),
+            Self::DepthBeyondMax { pixels, max_m } => write!(
+                f,
+                "{pixels} mask pixels have depth beyond {max_m} m (an invalid-depth marker?) and were treated as missing"
+            ),
+            Self::DegenerateReference { triangles, thinness } => write!(
+                f,
+                "the reference mesh has {triangles} triangles and its thinnest side is {:.1} % of its size: \
+                 it hardly describes a shape, so the pose and size may be wrong",
+                thinness * 100.0
             ),
         }
     }
@@ -147,6 +183,25 @@ impl std::fmt::Display for Warning {
 
 /// Masks with fewer pixels get [`Warning::SmallMask`].
 pub const SMALL_MASK_PX: usize = 400;
+/// Masks with fewer pixels are an error ([`PipelineError::MaskTooSmall`]).
+pub const MIN_MASK_PX: usize = 16;
+
+/// The warnings of a reference mesh ([`Warning::DegenerateReference`]).
+pub fn reference_warnings(mesh: &Mesh) -> Vec<Warning> {
+    let Some(b) = mesh.aabb() else {
+        return Vec::new();
+    };
+    let e = b.max - b.min;
+    let thinness = e.min() / b.diagonal().max(f64::MIN_POSITIVE);
+    if mesh.triangles.len() < 4 || thinness < 0.01 {
+        vec![Warning::DegenerateReference {
+            triangles: mesh.triangles.len(),
+            thinness,
+        }]
+    } else {
+        Vec::new()
+    }
+}
 
 /// The warnings of an input (see [`Warning`]).
 pub fn input_warnings(frame: &RgbdFrame, mask: &Mask) -> Vec<Warning> {
@@ -318,6 +373,25 @@ impl std::fmt::Debug for EstimatorBuilder {
 }
 
 impl EstimatorBuilder {
+    /// The command line's method: DINOv2 ViT-S/14 (block 9 at 224 px),
+    /// the paper's coarse settings with the robust hypotheses, and the
+    /// refinement with FPFH alignment features. The models are provisioned
+    /// into the cache on first use (progress on stderr; set
+    /// `UNIVERSAL6D_OFFLINE=1` to forbid downloads). Needs the `onnx`
+    /// feature.
+    ///
+    /// # Errors
+    /// As [`crate::dinov2`].
+    pub fn dinov2() -> Result<Self, PipelineError> {
+        let ex = crate::dinov2(
+            universal6d_features2d::models::Provision::with_offline(false),
+            &mut |line| eprintln!("universal6d models: {line}"),
+        )?;
+        Ok(Self::default()
+            .extractor(ex)
+            .refinement(RefinementSetup::default()))
+    }
+
     /// Adds a feature backend with fusion weight 1.
     pub fn extractor(self, extractor: Arc<dyn FeatureExtractor>) -> Self {
         self.weighted_extractor(extractor, 1.0)
@@ -500,6 +574,21 @@ impl Estimator {
         EstimatorBuilder::default()
     }
 
+    /// [`EstimatorBuilder::dinov2`], built: the method as the command line
+    /// runs it, in one line.
+    ///
+    /// ```no_run
+    /// # fn main() -> Result<(), universal6d_pipeline::PipelineError> {
+    /// let estimator = universal6d_pipeline::Estimator::dinov2()?;
+    /// # Ok(()) }
+    /// ```
+    ///
+    /// # Errors
+    /// As [`crate::dinov2`].
+    pub fn dinov2() -> Result<Self, PipelineError> {
+        EstimatorBuilder::dinov2()?.build()
+    }
+
     /// An estimator with one feature backend, the CPU rasterizer and
     /// default settings (shorthand for the builder).
     pub fn new(extractor: Arc<dyn FeatureExtractor>) -> Self {
@@ -559,15 +648,22 @@ impl Estimator {
             .collect()
     }
 
-    /// Precomputes a reference model: canonical views, renderings, features.
+    /// Precomputes a reference model: normalises the mesh to the NOCS frame
+    /// (centred on its box, unit diagonal; the refinement's tolerances
+    /// assume it), then renders and extracts the canonical views. The model
+    /// records the backends that built it; estimating with another
+    /// estimator's model is an error.
     ///
     /// # Errors
-    /// Rendering or feature errors.
+    /// [`PipelineError::Core`] for an empty or zero-size mesh, rendering or
+    /// feature errors.
     pub fn reference(
         &self,
         mesh: Mesh,
         category: Category,
     ) -> Result<ReferenceModel, PipelineError> {
+        let (mesh, normalization) = mesh.normalized()?;
+        let warnings = reference_warnings(&mesh);
         let plans = canonical_views(
             &mesh,
             self.config.views,
@@ -595,6 +691,9 @@ impl Estimator {
         Ok(ReferenceModel {
             mesh,
             category,
+            normalization,
+            extractor: self.feature_name(),
+            warnings,
             views,
             field,
         })
@@ -654,9 +753,38 @@ impl Estimator {
     ) -> Result<PoseEstimate, PipelineError> {
         let coarse = self.estimate_coarse(frame, mask, reference)?;
         match &self.refinement {
-            Some(setup) => self.refine(frame, mask, reference, &coarse, setup),
+            Some(setup) => {
+                let (frame, _) = self.within_max_depth(frame, mask)?;
+                self.refine(&frame, mask, reference, &coarse, setup)
+            }
             None => Ok(coarse),
         }
+    }
+
+    /// The frame with depth beyond [`EstimatorConfig::max_depth_m`] set to
+    /// missing (a copy only when there is such depth), and how many mask
+    /// pixels had it.
+    fn within_max_depth<'f>(
+        &self,
+        frame: &'f RgbdFrame,
+        mask: &Mask,
+    ) -> Result<(std::borrow::Cow<'f, RgbdFrame>, usize), PipelineError> {
+        let max = self.config.max_depth_m as f32;
+        let beyond = |d: &f32| d.is_finite() && *d > max;
+        if !frame.depth().as_slice().iter().any(beyond) {
+            return Ok((std::borrow::Cow::Borrowed(frame), 0));
+        }
+        frame.check_mask(mask)?;
+        let in_mask = frame
+            .depth()
+            .as_slice()
+            .iter()
+            .zip(mask.as_slice())
+            .filter(|(d, m)| **m && beyond(d))
+            .count();
+        let depth = frame.depth().map(|d| if beyond(d) { 0.0 } else { *d });
+        let clean = RgbdFrame::new(frame.color().clone(), depth, *frame.intrinsics())?;
+        Ok((std::borrow::Cow::Owned(clean), in_mask))
     }
 
     /// The coarse stage only (paper 3.2), whatever the builder added:
@@ -674,11 +802,32 @@ impl Estimator {
         reference: &ReferenceModel,
     ) -> Result<PoseEstimate, PipelineError> {
         let start = Instant::now();
+        if reference.extractor != self.feature_name() {
+            return Err(PipelineError::ReferenceMismatch {
+                reference: reference.extractor.clone(),
+                estimator: self.feature_name(),
+            });
+        }
         frame.check_mask(mask)?;
         if mask.count() == 0 {
             return Err(PipelineError::EmptyMask);
         }
-        let warnings = input_warnings(frame, mask);
+        if mask.count() < MIN_MASK_PX {
+            return Err(PipelineError::MaskTooSmall {
+                pixels: mask.count(),
+                min: MIN_MASK_PX,
+            });
+        }
+        let (frame, beyond) = self.within_max_depth(frame, mask)?;
+        let frame = frame.as_ref();
+        let mut warnings = input_warnings(frame, mask);
+        if beyond > 0 {
+            warnings.push(Warning::DepthBeyondMax {
+                pixels: beyond,
+                max_m: self.config.max_depth_m,
+            });
+        }
+        warnings.extend(reference.warnings.iter().cloned());
         let hyp = self.config.hypotheses;
         let plane = if self.config.upright.enabled || hyp.upright {
             support_plane(frame, mask)?

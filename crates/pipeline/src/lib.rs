@@ -62,19 +62,39 @@
 //! # }
 //! ```
 
+mod backend;
 mod compare;
 mod estimator;
 mod refinement;
 
+pub use backend::{Backend, ChosenBackend, DINOV2_BLOCK, DINOV2_INPUT, choose_backend, dinov2};
+
 pub use compare::CompareScore;
 pub use estimator::{
-    Estimator, EstimatorBuilder, Hypothesis, HypothesisSource, PoseEstimate, ReferenceModel,
-    SMALL_MASK_PX, Timings, ViewDiagnostics, Warning, input_warnings, upright_roll,
+    Estimator, EstimatorBuilder, Hypothesis, HypothesisSource, MIN_MASK_PX, PoseEstimate,
+    ReferenceModel, SMALL_MASK_PX, Timings, ViewDiagnostics, Warning, input_warnings,
+    reference_warnings, upright_roll,
 };
 pub use refinement::{AlignSource, RefinementDiagnostics, RefinementSetup};
 pub use universal6d_refine::{LossWeights, RefineConfig};
 
-use universal6d_registration::{RansacConfig, Threshold};
+// What an embedder needs, so that `universal6d-pipeline` is the one crate to add.
+pub use universal6d_core::{
+    Aabb, Category, CoreError, DepthImage, Image, Intrinsics, Mask, Mesh, PointCloud, RgbImage,
+    RgbdFrame, Sim3, io, rotation_angle,
+};
+pub use universal6d_features2d::models::{self, Provision, ProvisionError};
+pub use universal6d_features2d::{
+    CropRect, DenseDescriptor, FeatureExtractor, FeatureMap, Features2dError,
+};
+#[cfg(feature = "onnx")]
+pub use universal6d_features2d::{OnnxVit, OnnxVitConfig};
+pub use universal6d_registration::RansacConfig;
+#[cfg(feature = "wgpu")]
+pub use universal6d_render::WgpuRenderer;
+pub use universal6d_render::{CpuRasterizer, Renderer};
+
+use universal6d_registration::Threshold;
 
 /// Errors of the estimator, naming the stage that failed.
 #[derive(Debug, thiserror::Error)]
@@ -83,6 +103,16 @@ pub enum PipelineError {
     /// The mask selects nothing.
     #[error("the target mask is empty: nothing to estimate")]
     EmptyMask,
+    /// The mask selects too few pixels to describe an object.
+    #[error(
+        "the target mask has {pixels} pixels, fewer than the {min} a pose needs: is it the right instance id, at the frame's resolution?"
+    )]
+    MaskTooSmall {
+        /// Mask pixels.
+        pixels: usize,
+        /// The minimum.
+        min: usize,
+    },
     /// No view produced a pose (too few valid correspondences everywhere).
     #[error("no reference view produced a pose: {0}")]
     NoPose(String),
@@ -120,6 +150,23 @@ pub enum PipelineError {
     /// 3D feature errors.
     #[error(transparent)]
     Features3d(#[from] universal6d_features3d::Features3dError),
+    /// The models could not be provisioned (the message names the fix).
+    #[error(transparent)]
+    Provision(#[from] universal6d_features2d::models::ProvisionError),
+    /// A backend this build does not have.
+    #[error("{0}")]
+    Unavailable(String),
+    /// The reference was built by an estimator with other feature backends.
+    #[error(
+        "the reference model was built with features `{reference}` but this estimator uses `{estimator}`; \
+         build it with this estimator's `reference`"
+    )]
+    ReferenceMismatch {
+        /// The reference's backends.
+        reference: String,
+        /// The estimator's.
+        estimator: String,
+    },
 }
 
 /// Pose hypotheses and their render-and-compare scoring (not in the paper).
@@ -270,6 +317,9 @@ pub struct EstimatorConfig {
     pub hypotheses: HypothesisConfig,
     /// Turning the target upright on its supporting plane.
     pub upright: UprightConfig,
+    /// Depth beyond this many metres is treated as missing (sensors mark
+    /// invalid depth with their largest value, 65535 = 65.5 m in mm).
+    pub max_depth_m: f64,
 }
 
 impl Default for EstimatorConfig {
@@ -290,6 +340,7 @@ impl Default for EstimatorConfig {
             },
             hypotheses: HypothesisConfig::default(),
             upright: UprightConfig::default(),
+            max_depth_m: 10.0,
         }
     }
 }
@@ -300,6 +351,9 @@ impl EstimatorConfig {
             |field, value: f64, hint| Err(PipelineError::InvalidConfig { field, value, hint });
         if self.views == 0 {
             return bad("views", 0.0, "at least 1 reference view");
+        }
+        if !(self.max_depth_m.is_finite() && self.max_depth_m > 0.1) {
+            return bad("max_depth_m", self.max_depth_m, "a distance above 0.1 m");
         }
         if self.iterations == 0 {
             return bad("iterations", 0.0, "at least 1 coarse iteration");

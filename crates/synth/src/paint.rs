@@ -94,7 +94,7 @@ impl Paint {
     /// The colour of tile `(i, j)` of a tiled surface (a checkerboard with
     /// a slight per-tile variation).
     pub fn tile(&self, i: usize, j: usize) -> [f32; 3] {
-        let c = if (i + j) % 2 == 0 {
+        let c = if (i + j).is_multiple_of(2) {
             self.base
         } else {
             self.accent

@@ -70,10 +70,10 @@ pub fn save_rgb(img: &RgbImage, path: impl AsRef<Path>) -> Result<()> {
 pub fn load_depth(path: impl AsRef<Path>, depth_scale: f32) -> Result<DepthImage> {
     let path = path.as_ref();
     if !(depth_scale.is_finite() && depth_scale > 0.0) {
-        return Err(CoreError::ImageFormat {
-            path: path.to_path_buf(),
-            found: format!("depth scale {depth_scale}"),
-            expected: "the depth scale must be positive (0.001 for millimetres)".into(),
+        return Err(CoreError::InvalidSetting {
+            name: "depth scale",
+            value: depth_scale.to_string(),
+            expected: "a positive number of metres per depth unit (0.001 for millimetres)",
         });
     }
     let img = decode(path)?;

@@ -26,6 +26,12 @@ use crate::{CoreError, Mesh, Result};
 /// [`CoreError::InvalidMesh`] for invalid content.
 pub fn load_mesh(path: impl AsRef<Path>) -> Result<Mesh> {
     let path = path.as_ref();
+    if path.is_dir() {
+        return Err(CoreError::MeshParse {
+            path: path.to_path_buf(),
+            reason: "is a folder; expected a mesh file (.obj, .gltf or .glb)".into(),
+        });
+    }
     let ext = path
         .extension()
         .and_then(|e| e.to_str())

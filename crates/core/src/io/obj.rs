@@ -131,8 +131,35 @@ pub fn load_obj(path: impl AsRef<Path>) -> Result<Mesh> {
         }
     }
     mesh.texture = main_texture.map(|(_, t)| t);
+    let non_finite = mesh
+        .positions
+        .iter()
+        .any(|p| !p.iter().all(|v| v.is_finite()));
+    if let Some((line, text)) = non_finite.then(|| first_non_finite_vertex(path)).flatten() {
+        return Err(CoreError::InvalidMesh {
+            origin: Some(path.to_path_buf()),
+            reason: format!("line {line}: vertex `{text}` has a non-finite coordinate"),
+        });
+    }
     mesh.validate_from(Some(path.to_path_buf()))?;
     Ok(mesh)
+}
+
+/// The file's first `v` line (1-based number and text) with a coordinate
+/// that is not a finite number, so that the error names the file's line
+/// rather than an index after re-indexing.
+fn first_non_finite_vertex(path: &Path) -> Option<(usize, String)> {
+    let text = std::fs::read_to_string(path).ok()?;
+    text.lines().enumerate().find_map(|(i, l)| {
+        let mut it = l.split_whitespace();
+        if it.next() != Some("v") {
+            return None;
+        }
+        let bad = it
+            .take(3)
+            .any(|t| !t.parse::<f32>().is_ok_and(f32::is_finite));
+        bad.then(|| (i + 1, l.trim().chars().take(80).collect()))
+    })
 }
 
 fn too_big(path: &Path) -> CoreError {

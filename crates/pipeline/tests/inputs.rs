@@ -1,0 +1,191 @@
+//! What the estimator does with inputs a user gets wrong: a reference from
+//! another estimator, a mask of a few pixels, invalid-depth markers, a
+//! reference mesh in its own units.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::sync::Arc;
+
+use universal6d_pipeline::{
+    DenseDescriptor, Estimator, EstimatorConfig, FeatureExtractor, FeatureMap, Features2dError,
+    HypothesisConfig, MIN_MASK_PX, Mask, PipelineError, RgbImage, RgbdFrame, Sim3, Warning,
+};
+use universal6d_synth::{SceneConfig, generate, reference_instance};
+
+fn coarse() -> Estimator {
+    let config = EstimatorConfig {
+        hypotheses: HypothesisConfig::OFF,
+        upright: universal6d_pipeline::UprightConfig::OFF,
+        ..EstimatorConfig::default()
+    };
+    Estimator::builder()
+        .extractor(Arc::new(DenseDescriptor::default()))
+        .config(config)
+        .build()
+        .unwrap()
+}
+
+/// The descriptor under another name: another backend, as far as a
+/// reference model can tell.
+struct Renamed(DenseDescriptor);
+
+impl FeatureExtractor for Renamed {
+    fn name(&self) -> &str {
+        "renamed"
+    }
+    fn extract(
+        &self,
+        image: &RgbImage,
+        crop: Option<universal6d_pipeline::CropRect>,
+    ) -> Result<FeatureMap, Features2dError> {
+        self.0.extract(image, crop)
+    }
+}
+
+#[test]
+fn a_reference_from_another_estimator_is_refused() {
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[0];
+    let a = coarse();
+    let b = Estimator::builder()
+        .extractor(Arc::new(Renamed(DenseDescriptor::default())))
+        .build()
+        .unwrap();
+    let reference = a
+        .reference(
+            reference_instance(&o.category, 0).unwrap(),
+            o.category.clone(),
+        )
+        .unwrap();
+    assert_eq!(reference.extractor, a.feature_name());
+    match b.estimate(&scene.frame, &o.mask, &reference) {
+        Err(PipelineError::ReferenceMismatch {
+            reference,
+            estimator,
+        }) => {
+            assert_eq!(estimator, "renamed");
+            assert_eq!(reference, a.feature_name());
+        }
+        other => panic!("accepted: {other:?}"),
+    }
+}
+
+#[test]
+fn a_few_pixel_mask_is_an_error_that_says_so() {
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[0];
+    let est = coarse();
+    let reference = est
+        .reference(
+            reference_instance(&o.category, 0).unwrap(),
+            o.category.clone(),
+        )
+        .unwrap();
+    let (w, h) = scene.frame.color().size();
+    let (u0, v0, _, _) = o.mask.bounding_box().unwrap();
+    let mut few = Mask::filled(w, h, false);
+    for (u, v) in [(u0 + 2, v0 + 2), (u0 + 3, v0 + 2), (u0 + 2, v0 + 3)] {
+        *few.get_mut(u, v).unwrap() = true;
+    }
+    let e = est.estimate(&scene.frame, &few, &reference).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            PipelineError::MaskTooSmall {
+                pixels: 3,
+                min: MIN_MASK_PX
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("3 pixels"), "{e}");
+}
+
+#[test]
+fn invalid_depth_markers_are_missing_depth_with_a_warning() {
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[0];
+    let est = coarse();
+    let reference = est
+        .reference(
+            reference_instance(&o.category, 0).unwrap(),
+            o.category.clone(),
+        )
+        .unwrap();
+    let clean = est.estimate(&scene.frame, &o.mask, &reference).unwrap();
+    // Every 4th mask pixel reads 65.535 m: the sensor's "no depth" marker.
+    let mut depth = scene.frame.depth().clone();
+    let mut marked = 0;
+    for (i, (d, m)) in depth
+        .as_mut_slice()
+        .iter_mut()
+        .zip(o.mask.as_slice())
+        .enumerate()
+    {
+        if *m && i % 4 == 0 {
+            *d = 65.535;
+            marked += 1;
+        }
+    }
+    let frame = RgbdFrame::new(
+        scene.frame.color().clone(),
+        depth,
+        *scene.frame.intrinsics(),
+    )
+    .unwrap();
+    let e = est.estimate(&frame, &o.mask, &reference).unwrap();
+    assert!(
+        e.warnings.contains(&Warning::DepthBeyondMax {
+            pixels: marked,
+            max_m: 10.0
+        }),
+        "{:?}",
+        e.warnings
+    );
+    assert!(
+        !clean
+            .warnings
+            .iter()
+            .any(|w| matches!(w, Warning::DepthBeyondMax { .. }))
+    );
+    // With the markers read as 65 m the object would be metres long; as
+    // missing depth the estimate stays near the clean one.
+    let dt = (e.pose.translation - clean.pose.translation).norm();
+    assert!(dt < 0.02, "moved {dt} m");
+    assert!(
+        (e.pose.scale / clean.pose.scale - 1.0).abs() < 0.1,
+        "{} vs {}",
+        e.pose.scale,
+        clean.pose.scale
+    );
+}
+
+#[test]
+fn the_reference_is_normalised_and_the_map_back_recorded() {
+    let est = coarse();
+    let unit = reference_instance(&universal6d_pipeline::Category::Mug, 0).unwrap();
+    // The same mesh in millimetres, off-centre.
+    let mm = Sim3::new(
+        nalgebra::Rotation3::identity(),
+        nalgebra::Vector3::new(100.0, -20.0, 5.0),
+        1000.0,
+    )
+    .unwrap();
+    let r = est
+        .reference(unit.transformed(&mm), universal6d_pipeline::Category::Mug)
+        .unwrap();
+    let b = r.mesh.aabb().unwrap();
+    assert!((b.diagonal() - 1.0).abs() < 1e-6, "{}", b.diagonal());
+    assert!(b.center().coords.norm() < 1e-6);
+    // normalised -> as loaded: the unit mesh's box centre lands at mm's offset.
+    let back = r.normalization;
+    assert!(
+        (back.scale - 1000.0 * unit.aabb().unwrap().diagonal()).abs() < 1e-3,
+        "{}",
+        back.scale
+    );
+    let q = back.apply_f32(&r.mesh.positions[7]);
+    let expect = mm.apply_f32(&unit.positions[7]);
+    assert!((q - expect).norm() < 1e-2, "{q} vs {expect} (mm)");
+    assert!(r.warnings.is_empty());
+}
