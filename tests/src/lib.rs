@@ -8,6 +8,11 @@
 
 pub mod nocs;
 
+/// The README's Rust code, compiled as doctests.
+#[doc = include_str!("../../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;
+
 use std::path::PathBuf;
 
 /// Root of the sample data: `$UNIVERSAL6D_DATA`, else `../shared/data`

@@ -39,16 +39,18 @@
 //!    (crate `universal6d-refine`), with 3D features for the alignment loss
 //!    from FPFH, a point network or the lifted 2D features ([`AlignSource`]).
 //!
+//! One crate is all an embedder needs: it re-exports the frames, meshes
+//! and their readers, [`Category`], [`Intrinsics`], [`Sim3`], the feature
+//! extractors and [`RansacConfig`]; feature `onnx` adds DINOv2
+//! ([`Estimator::dinov2`], provisioned on first use), `wgpu` the GPU
+//! renderer.
+//!
 //! ```no_run
-//! use std::sync::Arc;
-//! use universal6d_core::{io, Category, Intrinsics, RgbdFrame};
-//! use universal6d_features2d::DenseDescriptor;
-//! use universal6d_pipeline::Estimator;
+//! use universal6d_pipeline::{io, Category, Estimator, Intrinsics, RgbdFrame};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! let estimator = Estimator::builder()
-//!     .extractor(Arc::new(DenseDescriptor::default()))
-//!     .build()?;
+//! let estimator = Estimator::dinov2()?;
+//! // Normalised to the NOCS frame inside; `reference.normalization` maps back.
 //! let reference = estimator.reference(io::load_mesh("mug.obj")?, Category::Mug)?;
 //! let frame = RgbdFrame::new(
 //!     io::load_rgb("color.png")?,
@@ -57,9 +59,22 @@
 //! )?;
 //! let mask = io::load_instance_ids("mask.png")?.map(|id| *id == 1);
 //! let est = estimator.estimate(&frame, &mask, &reference)?;
-//! println!("{:?} scale {}", est.pose.translation, est.pose.scale);
+//! println!("{:?} scale {} warnings {:?}", est.pose.translation, est.pose.scale, est.warnings);
 //! # Ok(())
 //! # }
+//! ```
+//!
+//! Without `onnx`, any [`FeatureExtractor`] goes in through the builder:
+//!
+//! ```
+//! use std::sync::Arc;
+//! use universal6d_pipeline::{DenseDescriptor, Estimator};
+//!
+//! let estimator = Estimator::builder()
+//!     .extractor(Arc::new(DenseDescriptor::default()))
+//!     .build()?;
+//! assert_eq!(estimator.feature_name(), "dense-descriptor");
+//! # Ok::<(), universal6d_pipeline::PipelineError>(())
 //! ```
 
 mod backend;
