@@ -18,6 +18,8 @@
 mod models;
 mod overlay;
 mod records;
+mod report;
+mod rows;
 mod runner;
 
 use std::path::PathBuf;

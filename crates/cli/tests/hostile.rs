@@ -120,7 +120,7 @@ fn masks_without_an_id_need_exactly_one_instance() {
     let o = estimate(&files, &cube, &out, &[]);
     assert_one_line_error(&o, &["[3, 5]", "--mask-id"]);
     let o = estimate(&files, &cube, &out, &["--mask-id", "9"]);
-    assert_one_line_error(&o, &["--mask-id 9"]);
+    assert_one_line_error(&o, &["instance id 9 does not occur"]);
     assert!(!out.exists());
 }
 

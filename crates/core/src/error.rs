@@ -102,6 +102,21 @@ pub enum CoreError {
         /// What is wrong.
         reason: String,
     },
+    /// A mask without a chosen id has no foreground, or several ids.
+    #[error(
+        "mask {path}: {}",
+        if present.is_empty() {
+            "the mask has no foreground (only 0 and 255, which are background)".to_string()
+        } else {
+            format!("the mask holds instance ids {present:?}; choose one (--mask-id on the command line)")
+        }
+    )]
+    AmbiguousMask {
+        /// The mask file.
+        path: PathBuf,
+        /// The ids other than 0 and 255 that occur.
+        present: Vec<u8>,
+    },
     /// A requested instance id does not occur in a mask.
     #[error("instance id {id} does not occur in mask {path} (ids present: {present:?})")]
     MissingInstance {

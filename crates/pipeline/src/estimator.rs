@@ -490,7 +490,49 @@ struct ViewPose {
 }
 
 /// A hypothesis before scoring: source, pose, confidence, view.
-type Candidate = (HypothesisSource, Sim3, f32, usize);
+/// A pose to score: where it came from, the pose, its view's confidence
+/// and the view.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    source: HypothesisSource,
+    pose: Sim3,
+    confidence: f32,
+    view: usize,
+}
+
+impl Candidate {
+    /// The hypothesis without render-and-compare scores.
+    fn unscored(&self) -> Hypothesis {
+        Hypothesis {
+            source: self.source,
+            pose: self.pose,
+            confidence: self.confidence,
+            compare: None,
+            fitted: false,
+        }
+    }
+}
+
+/// The target's crop: its intrinsics, its window in the frame and its features.
+struct TargetCrop {
+    intrinsics: universal6d_core::Intrinsics,
+    /// Left, top (may be negative: the crop may leave the frame) and side.
+    window: (i64, i64, u32),
+    features: FeatureMap,
+}
+
+/// The most confident view's index and pose (the paper's choice); ties go
+/// to the lower index.
+fn most_confident(views: &[Option<ViewPose>]) -> Option<(usize, &ViewPose)> {
+    views
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.as_ref().map(|c| (i, c)))
+        .fold(None::<(usize, &ViewPose)>, |acc, (i, c)| match acc {
+            Some((_, b)) if b.confidence >= c.confidence => acc,
+            _ => Some((i, c)),
+        })
+}
 
 /// The first hypothesis with the highest score (ties to the lower index).
 fn argmax(scored: &[Hypothesis]) -> Option<usize> {
@@ -528,7 +570,12 @@ fn expansions(
             .map(|k| {
                 let degrees = 360.0 * k as f64 / (spins + 1) as f64;
                 let turned = p.compose(&turn(Vector3::y_axis(), degrees));
-                (source(degrees), turned, conf, view)
+                Candidate {
+                    source: source(degrees),
+                    pose: turned,
+                    confidence: conf,
+                    view,
+                }
             })
             .collect::<Vec<Candidate>>()
     };
@@ -538,12 +585,12 @@ fn expansions(
     });
     if hyp.flips {
         for (axis, a) in [('x', Vector3::x_axis()), ('z', Vector3::z_axis())] {
-            out.push((
-                HypothesisSource::Flip { view, axis },
-                pose.compose(&turn(a, 180.0)),
-                conf,
+            out.push(Candidate {
+                source: HypothesisSource::Flip { view, axis },
+                pose: pose.compose(&turn(a, 180.0)),
+                confidence: conf,
                 view,
-            ));
+            });
         }
     }
     if let (true, Some(n)) = (hyp.upright, up) {
@@ -877,7 +924,9 @@ impl Estimator {
     }
 
     /// The coarse stage in the camera the frame is given in; `up` is the
-    /// supporting plane's normal in that camera.
+    /// supporting plane's normal in that camera. The steps: the target's
+    /// crop and features, a pose per reference view (with the re-rendered
+    /// iterations), then the hypotheses and the one that wins.
     fn coarse_in_view(
         &self,
         frame: &RgbdFrame,
@@ -888,8 +937,37 @@ impl Estimator {
         let start = Instant::now();
         let mut timings = Timings::default();
         frame.check_mask(mask)?;
+        let target = self.target_crop(frame, mask, &mut timings)?;
+        let (views, diags) = self.fit_views(frame, mask, &target, reference, &mut timings)?;
+        let (candidates, scored, chosen) =
+            self.choose(frame, mask, &target, reference, &views, up, &mut timings)?;
+        timings.total_ms = ms(start);
+        Ok(PoseEstimate {
+            pose: scored[chosen].pose,
+            extents: reference.mesh.extents(),
+            confidence: scored[chosen].confidence,
+            view: candidates[chosen].view,
+            views: diags,
+            hypotheses: scored,
+            chosen,
+            timings,
+            refinement: None,
+            warnings: Vec::new(),
+            upright_roll_deg: None,
+            support_plane: false,
+        })
+    }
+
+    /// Step 1: the square crop around the mask (padded) and its features,
+    /// the background blacked out.
+    fn target_crop(
+        &self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        timings: &mut Timings,
+    ) -> Result<TargetCrop, PipelineError> {
         let bbox = mask.bounding_box().ok_or(PipelineError::EmptyMask)?;
-        let (crop_k, window) = crop_intrinsics(
+        let (intrinsics, window) = crop_intrinsics(
             frame.intrinsics(),
             bbox,
             self.config.padding,
@@ -898,17 +976,35 @@ impl Estimator {
         let crop = CropRect::square(window.0, window.1, window.2);
         let masked = frame.color().masked(mask, [0; 3])?;
         let t = Instant::now();
-        let tmap = self
+        let features = self
             .extract(&[(&masked, Some(crop))])?
             .pop()
             .ok_or_else(|| PipelineError::NoPose("the feature backend returned no map".into()))?;
         timings.features_ms += ms(t);
+        Ok(TargetCrop {
+            intrinsics,
+            window,
+            features,
+        })
+    }
 
-        // Iteration 0 on the precomputed views.
+    /// Step 2: a pose per reference view, from the precomputed views, then
+    /// re-rendered at that pose and fitted again (the paper's iterations;
+    /// the views' forward passes batched), keeping an iteration only when
+    /// its confidence improves (the guard).
+    fn fit_views(
+        &self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        target: &TargetCrop,
+        reference: &ReferenceModel,
+        timings: &mut Timings,
+    ) -> Result<(Vec<Option<ViewPose>>, Vec<ViewDiagnostics>), PipelineError> {
+        let tmap = &target.features;
         let mut current: Vec<Option<ViewPose>> = Vec::with_capacity(reference.views.len());
         let mut diags: Vec<ViewDiagnostics> = Vec::with_capacity(reference.views.len());
         for (plan, render0, rmap0) in &reference.views {
-            let c = self.fit_pair(frame, mask, &tmap, rmap0, render0, &mut timings)?;
+            let c = self.fit_pair(frame, mask, tmap, rmap0, render0, timings)?;
             diags.push(ViewDiagnostics {
                 azimuth_deg: plan.azimuth_deg,
                 confidences: vec![c.as_ref().map_or(0.0, |c| c.confidence)],
@@ -918,13 +1014,14 @@ impl Estimator {
             });
             current.push(c);
         }
-        // Re-rendered iterations, the views' forward passes batched.
         for it in 1..self.config.iterations {
             let t = Instant::now();
             let mut renders: Vec<(usize, Rendering)> = Vec::new();
             for (vi, c) in current.iter().enumerate() {
                 if let Some(c) = c {
-                    let r = self.renderer.render(&reference.mesh, &c.pose, &crop_k)?;
+                    let r = self
+                        .renderer
+                        .render(&reference.mesh, &c.pose, &target.intrinsics)?;
                     if !r.empty {
                         renders.push((vi, r));
                     }
@@ -940,7 +1037,7 @@ impl Estimator {
             let maps = self.extract(&inputs)?;
             timings.features_ms += ms(t);
             for ((vi, render), rmap) in renders.iter().zip(&maps) {
-                let next = self.fit_pair(frame, mask, &tmap, rmap, render, &mut timings)?;
+                let next = self.fit_pair(frame, mask, tmap, rmap, render, timings)?;
                 diags[*vi]
                     .confidences
                     .push(next.as_ref().map_or(0.0, |n| n.confidence));
@@ -961,142 +1058,119 @@ impl Estimator {
                 d.inliers = c.inliers;
             }
         }
-        // The most confident view (the paper's choice); ties to the lower index.
-        let best = current
-            .iter()
-            .enumerate()
-            .filter_map(|(i, c)| c.as_ref().map(|c| (i, c)))
-            .fold(None::<(usize, &ViewPose)>, |acc, (i, c)| match acc {
-                Some((_, b)) if b.confidence >= c.confidence => acc,
-                _ => Some((i, c)),
-            })
-            .ok_or_else(|| {
-                PipelineError::NoPose(format!("{} views tried", reference.views.len()))
-            })?;
+        Ok((current, diags))
+    }
+
+    /// Step 3: the hypotheses and the winner. Without scoring, the most
+    /// confident view's pose. With it: every view's pose, then turns (spins,
+    /// flips, stood upright) of the most confident view's pose and of the
+    /// best-scoring one's, each scored by render-and-compare, the best few
+    /// fitted to the depth and scored again. Returns the candidates, their
+    /// hypotheses (same order) and the chosen index.
+    #[allow(clippy::too_many_arguments)]
+    fn choose(
+        &self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        target: &TargetCrop,
+        reference: &ReferenceModel,
+        views: &[Option<ViewPose>],
+        up: Option<Vector3<f64>>,
+        timings: &mut Timings,
+    ) -> Result<(Vec<Candidate>, Vec<Hypothesis>, usize), PipelineError> {
+        let best = most_confident(views).ok_or_else(|| {
+            PipelineError::NoPose(format!("{} views tried", reference.views.len()))
+        })?;
         let hyp = self.config.hypotheses;
-        let mut hypotheses: Vec<Candidate> = Vec::new();
-        if hyp.per_view {
-            for (i, c) in current.iter().enumerate() {
-                if let Some(c) = c {
-                    hypotheses.push((HypothesisSource::View(i), c.pose, c.confidence, i));
-                }
-            }
+        let of_view = |i: usize, c: &ViewPose| Candidate {
+            source: HypothesisSource::View(i),
+            pose: c.pose,
+            confidence: c.confidence,
+            view: i,
+        };
+        let mut candidates: Vec<Candidate> = if hyp.per_view {
+            views
+                .iter()
+                .enumerate()
+                .filter_map(|(i, c)| c.as_ref().map(|c| of_view(i, c)))
+                .collect()
         } else {
-            hypotheses.push((
-                HypothesisSource::View(best.0),
-                best.1.pose,
-                best.1.confidence,
-                best.0,
-            ));
+            vec![of_view(best.0, best.1)]
+        };
+        let chosen = candidates
+            .iter()
+            .position(|h| h.source == HypothesisSource::View(best.0))
+            .unwrap_or(0);
+        if !hyp.enabled() {
+            // Scoring is off only without spins, flips or upright poses:
+            // the hypotheses are the views' poses.
+            let scored = candidates.iter().map(Candidate::unscored).collect();
+            return Ok((candidates, scored, chosen));
         }
         let spins = if rotationally_symmetric(&reference.category) {
             0
         } else {
             hyp.spins
         };
-        let expand = |view: usize, base: &ViewPose| expansions(view, base, spins, &hyp, up);
-        let mut scored: Vec<Hypothesis> = Vec::with_capacity(hypotheses.len());
-        let mut chosen = hypotheses
-            .iter()
-            .position(|h| h.0 == HypothesisSource::View(best.0))
-            .unwrap_or(0);
-        if hyp.enabled() {
-            let t = Instant::now();
-            let target = CompareTarget::new(
-                frame,
-                mask,
-                window,
-                hyp.compare_size,
-                hyp.features.then_some(&tmap),
-                up.filter(|_| hyp.upright),
-                hyp.visible_iou,
+        let t = Instant::now();
+        let compare = CompareTarget::new(
+            frame,
+            mask,
+            target.window,
+            hyp.compare_size,
+            hyp.features.then_some(&target.features),
+            up.filter(|_| hyp.upright),
+            hyp.visible_iou,
+        )?;
+        let field: &[FieldView] = if hyp.features { &reference.field } else { &[] };
+        let score = |c: &Candidate| -> Result<Hypothesis, PipelineError> {
+            let s = compare.score(
+                self.renderer.as_ref(),
+                &reference.mesh,
+                &c.pose,
+                hyp.depth_tolerance,
+                field,
             )?;
-            let field: &[FieldView] = if hyp.features { &reference.field } else { &[] };
-            let score =
-                |(source, pose, confidence, _): &Candidate| -> Result<Hypothesis, PipelineError> {
-                    let s = target.score(
-                        self.renderer.as_ref(),
-                        &reference.mesh,
-                        pose,
-                        hyp.depth_tolerance,
-                        field,
-                    )?;
-                    Ok(Hypothesis {
-                        source: *source,
-                        pose: *pose,
-                        confidence: *confidence,
-                        compare: Some(s),
-                        fitted: false,
-                    })
-                };
-            // The views' poses first; then turns of the most confident
-            // view's pose and, when another view scores best, of that one's.
-            for h in &hypotheses {
-                scored.push(score(h)?);
-            }
-            let top = argmax(&scored).map(|i| hypotheses[i].3);
-            let mut bases = vec![best.0];
-            if let Some(v) = top.filter(|v| hyp.expand_top && *v != best.0) {
-                bases.push(v);
-            }
-            for v in bases {
-                if let Some(c) = &current[v] {
-                    for h in expand(v, c) {
-                        scored.push(score(&h)?);
-                        hypotheses.push(h);
-                    }
-                }
-            }
-            if hyp.local_fit > 0 {
-                let target = RefineTarget::from_frame(frame, mask, 64, 300)?;
-                let mut order: Vec<usize> = (0..scored.len()).collect();
-                let key = |i: &usize| scored[*i].compare.map_or(f64::NEG_INFINITY, |c| c.score());
-                order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
-                for &i in order.iter().take(hyp.local_fit) {
-                    let fitted = icp_refine(&reference.mesh, &scored[i].pose, &target, 8)?;
-                    let mut h =
-                        score(&(hypotheses[i].0, fitted, hypotheses[i].2, hypotheses[i].3))?;
-                    h.fitted = true;
-                    scored[i] = h;
-                }
-            }
-            chosen = argmax(&scored).unwrap_or(chosen);
-            timings.scoring_ms += ms(t);
-        } else {
-            // Scoring is off only without spins, flips or upright poses:
-            // the hypotheses are the views' poses.
-            scored.extend(
-                hypotheses
-                    .iter()
-                    .map(|(source, pose, confidence, _)| Hypothesis {
-                        source: *source,
-                        pose: *pose,
-                        confidence: *confidence,
-                        compare: None,
-                        fitted: false,
-                    }),
-            );
+            Ok(Hypothesis {
+                compare: Some(s),
+                ..c.unscored()
+            })
+        };
+        let mut scored = candidates
+            .iter()
+            .map(score)
+            .collect::<Result<Vec<_>, _>>()?;
+        let top = argmax(&scored).map(|i| candidates[i].view);
+        let mut bases = vec![best.0];
+        if let Some(v) = top.filter(|v| hyp.expand_top && *v != best.0) {
+            bases.push(v);
         }
-        let (pose, confidence, view) = (
-            scored[chosen].pose,
-            scored[chosen].confidence,
-            hypotheses[chosen].3,
-        );
-        timings.total_ms = ms(start);
-        Ok(PoseEstimate {
-            pose,
-            extents: reference.mesh.extents(),
-            confidence,
-            view,
-            views: diags,
-            hypotheses: scored,
-            chosen,
-            timings,
-            refinement: None,
-            warnings: Vec::new(),
-            upright_roll_deg: None,
-            support_plane: false,
-        })
+        for v in bases {
+            if let Some(c) = &views[v] {
+                for h in expansions(v, c, spins, &hyp, up) {
+                    scored.push(score(&h)?);
+                    candidates.push(h);
+                }
+            }
+        }
+        if hyp.local_fit > 0 {
+            let points = RefineTarget::from_frame(frame, mask, 64, 300)?;
+            let mut order: Vec<usize> = (0..scored.len()).collect();
+            let key = |i: &usize| scored[*i].compare.map_or(f64::NEG_INFINITY, |c| c.score());
+            order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
+            for &i in order.iter().take(hyp.local_fit) {
+                let fitted = icp_refine(&reference.mesh, &scored[i].pose, &points, 8)?;
+                let mut h = score(&Candidate {
+                    pose: fitted,
+                    ..candidates[i]
+                })?;
+                h.fitted = true;
+                scored[i] = h;
+            }
+        }
+        let chosen = argmax(&scored).unwrap_or(chosen);
+        timings.scoring_ms += ms(t);
+        Ok((candidates, scored, chosen))
     }
 
     /// Estimates several objects of one frame in parallel (rayon). The

@@ -208,4 +208,31 @@ impl Estimator {
         out.timings.total_ms += ms;
         Ok(out)
     }
+
+    /// The classical scaled-ICP baseline on a coarse estimate (the paper's
+    /// Table 3 comparison): `iterations` rounds of nearest-point matching
+    /// and Umeyama between the reference's vertices and the target's depth
+    /// points, instead of the refinement of 3.3.
+    ///
+    /// # Errors
+    /// Refinement errors (no depth points under the mask).
+    pub fn refine_icp(
+        &self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        reference: &ReferenceModel,
+        coarse: &PoseEstimate,
+        iterations: usize,
+    ) -> Result<PoseEstimate, PipelineError> {
+        let start = Instant::now();
+        let target = RefineTarget::from_frame(frame, mask, 64, 500)?;
+        let pose =
+            universal6d_refine::icp_refine(&reference.mesh, &coarse.pose, &target, iterations)?;
+        let mut out = coarse.clone();
+        out.pose = pose;
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        out.timings.refine_ms += ms;
+        out.timings.total_ms += ms;
+        Ok(out)
+    }
 }

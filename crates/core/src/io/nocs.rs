@@ -127,4 +127,31 @@ impl Image<u8> {
         }
         Ok(m)
     }
+
+    /// The object mask of an id image: instance `id`, or without one the
+    /// single value other than the background values 0 and 255 (a binary
+    /// 0/1 mask, or an id mask holding one object).
+    ///
+    /// # Errors
+    /// [`CoreError::MissingInstance`] for an `id` that does not occur;
+    /// [`CoreError::AmbiguousMask`] without an `id` when there is no
+    /// foreground or several ids (it lists them). `path` only labels the
+    /// message.
+    pub fn object_mask(&self, id: Option<u8>, path: &Path) -> Result<Mask> {
+        if let Some(id) = id {
+            return self.instance_mask(id, path);
+        }
+        let mut present = [false; 256];
+        for &v in self.as_slice() {
+            present[usize::from(v)] = true;
+        }
+        let ids: Vec<u8> = (1u8..255).filter(|&v| present[usize::from(v)]).collect();
+        match ids[..] {
+            [only] => self.instance_mask(only, path),
+            _ => Err(CoreError::AmbiguousMask {
+                path: path.to_path_buf(),
+                present: ids,
+            }),
+        }
+    }
 }

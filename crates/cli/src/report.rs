@@ -1,0 +1,199 @@
+//! Report formatting: progress lines, table rows, the summaries.
+
+use std::io::{IsTerminal, Write};
+use std::time::Instant;
+
+use universal6d_eval::{AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, IouMode, ObjectResult};
+use universal6d_pipeline::Timings;
+
+use crate::rows::{Row, Tally};
+use crate::runner::Evaluation;
+
+/// Prints a progress line (rewritten in place on a terminal, every 10 % otherwise).
+pub(crate) struct Progress {
+    total: usize,
+    start: Instant,
+    tty: bool,
+}
+
+impl Progress {
+    pub(crate) fn new(total: usize) -> Self {
+        Self {
+            total,
+            start: Instant::now(),
+            tty: std::io::stderr().is_terminal(),
+        }
+    }
+
+    pub(crate) fn tick(&self, done: usize, what: &str) {
+        let step = (self.total / 10).max(1);
+        if !self.tty && !done.is_multiple_of(step) && done != self.total {
+            return;
+        }
+        let el = self.start.elapsed().as_secs_f64();
+        let eta = if done > 0 {
+            el / done as f64 * (self.total - done) as f64
+        } else {
+            0.0
+        };
+        let end = if self.tty { "\r" } else { "\n" };
+        eprint!(
+            "[{done}/{}] {what} elapsed {el:.0} s, eta {eta:.0} s   {end}",
+            self.total
+        );
+        let _ = std::io::stderr().flush();
+    }
+}
+
+pub(crate) fn peak_rss_mb() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+pub(crate) fn fmt_row(label: &str, table: &AccuracyTable, extra: &str) -> String {
+    format!(
+        "| {label} | {} | {} | {} |{extra}\n",
+        table.per_category.values().map(|(n, _)| n).sum::<usize>(),
+        table
+            .mean
+            .iter()
+            .map(|v| format!("{v:.1}"))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        table.extra_cells()
+    )
+}
+
+pub(crate) fn table_header(first: &str, more: &[&str]) -> String {
+    let cols: Vec<&str> = COLUMNS.iter().chain(&EXTRA_COLUMNS).copied().collect();
+    format!(
+        "| {first} | n | {}{} |\n|---|---|{}\n",
+        cols.join(" | "),
+        more.iter().map(|m| format!(" | {m}")).collect::<String>(),
+        "---|".repeat(cols.len() + more.len())
+    )
+}
+
+pub(crate) const EMPTY: &Tally = &Tally {
+    results: Vec::new(),
+    timings: Vec::new(),
+    failures: 0,
+    ids: Vec::new(),
+};
+
+pub(crate) fn summary(
+    baseline: &[ObjectResult],
+    rows: &[Row],
+    main_row: usize,
+    p: usize,
+) -> String {
+    let mut s = table_header("method", &["failed", "features ms", "other ms"]);
+    s += &fmt_row(
+        "trivial baseline",
+        &AccuracyTable::new(baseline, IouMode::Corrected),
+        " | | |",
+    );
+    for r in rows {
+        let t = r.tally(p).unwrap_or(EMPTY);
+        let n = t.timings.len().max(1) as f64;
+        let f = t.timings.iter().map(|t| t.features_ms).sum::<f64>() / n;
+        let o = t.timings.iter().map(|t| t.other_ms()).sum::<f64>() / n;
+        s += &fmt_row(
+            &r.label,
+            &AccuracyTable::new(&t.results, IouMode::Corrected),
+            &format!(" {} | {f:.0} | {o:.0} |", t.failures),
+        );
+    }
+    s += &format!(
+        "\n(mean over categories; {}; flip: rotation error above {FLIP_DEG}°; mug handle°: median full rotation error of mugs whose handle is visible)\n",
+        IouMode::Corrected
+    );
+    if let Some(main) = rows.get(main_row) {
+        let mt = main.tally(p).unwrap_or(EMPTY);
+        let n = mt.timings.len().max(1) as f64;
+        let mean = |g: fn(&Timings) -> f64| mt.timings.iter().map(g).sum::<f64>() / n;
+        s += &format!(
+            "\ntrivial baseline per category:\n{}\n{} per category:\n{}",
+            AccuracyTable::new(baseline, IouMode::Corrected).to_markdown("category"),
+            main.label,
+            AccuracyTable::new(&mt.results, IouMode::Corrected).to_markdown("category")
+        );
+        s += &format!(
+            "\ntime per object ({}): total {:.0} ms = features {:.0} + render {:.0} + correspond {:.0} + ransac {:.0} + scoring {:.0} + refine {:.0} (+ rest); non-network share {:.1} %\n",
+            main.label,
+            mean(|t| t.total_ms),
+            mean(|t| t.features_ms),
+            mean(|t| t.render_ms),
+            mean(|t| t.correspond_ms),
+            mean(|t| t.ransac_ms),
+            mean(|t| t.scoring_ms),
+            mean(|t| t.refine_ms),
+            100.0 * mean(Timings::other_ms) / mean(|t| t.total_ms).max(1e-9),
+        );
+    }
+    s
+}
+
+/// One row per perturbation for the baseline and the main row, then both
+/// pooled over the perturbations.
+pub(crate) fn perturbation_summary(ev: &Evaluation<'_>) -> String {
+    let main = &ev.rows[ev.main_row];
+    let mut s = format!(
+        "\nper perturbation ({}; baseline first):\n{}",
+        main.label,
+        table_header("perturbation", &[])
+    );
+    let (mut all_b, mut all_m) = (Vec::new(), Vec::new());
+    for (p, pert) in ev.perturbations.iter().enumerate() {
+        let b = &ev.baseline[p];
+        let m = &main.tally(p).unwrap_or(EMPTY).results;
+        s += &fmt_row(
+            &format!("{pert}, trivial baseline"),
+            &AccuracyTable::new(b, IouMode::Corrected),
+            "",
+        );
+        s += &fmt_row(
+            &format!("{pert}"),
+            &AccuracyTable::new(m, IouMode::Corrected),
+            "",
+        );
+        all_b.extend(b.iter().cloned());
+        all_m.extend(m.iter().cloned());
+    }
+    s += &fmt_row(
+        "pooled, trivial baseline",
+        &AccuracyTable::new(&all_b, IouMode::Corrected),
+        "",
+    );
+    s += &fmt_row(
+        "**pooled**",
+        &AccuracyTable::new(&all_m, IouMode::Corrected),
+        "",
+    );
+    s += &format!(
+        "\npooled per category:\n{}",
+        AccuracyTable::new(&all_m, IouMode::Corrected).to_markdown("category")
+    );
+    s
+}
+
+/// Per-object errors of the main row under perturbation `p`.
+pub(crate) fn per_object_lines(main: &Row, p: usize) -> String {
+    let mut s = format!("\nper object ({}):\n", main.label);
+    let t = main.tally(p).unwrap_or(EMPTY);
+    for (id, r) in t.ids.iter().zip(&t.results) {
+        let handle = r
+            .handle_rot_deg
+            .map_or(String::new(), |h| format!("  handle-aware {h:.1} deg"));
+        s += &format!(
+            "  {id:<24} {:<7} rotation {:>6.1} deg  translation {:>5.1} cm  3D IoU {:.2}{handle}\n",
+            r.category.name(),
+            r.rot_deg,
+            r.trans_cm,
+            r.iou
+        );
+    }
+    s
+}

@@ -1,0 +1,409 @@
+//! The backend, the estimator configurations of a table (its rows) and
+//! what each row recorded.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use universal6d_core::io::load_mesh;
+use universal6d_core::{Category, Mask, Mesh, RgbdFrame};
+use universal6d_eval::{IouMode, ObjectPose, ObjectResult};
+use universal6d_features2d::FeatureExtractor;
+use universal6d_features3d::Fpfh;
+use universal6d_pipeline::{
+    AlignSource, Backend, Estimator, EstimatorConfig, HypothesisConfig, PoseEstimate, Provision,
+    ReferenceModel, RefinementSetup, Timings, UprightConfig, choose_backend,
+};
+
+use crate::{Align, CliError, Features, MethodArgs, TableArgs};
+
+/// The 2D feature backend and its label: DINOv2, provisioned on first use
+/// (progress on stderr), unless `--features descriptor`; the descriptor only
+/// when provisioning is impossible, with the reason and the fix.
+pub(crate) fn backend(m: &MethodArgs) -> Result<(Arc<dyn FeatureExtractor>, String), CliError> {
+    let choice = match m.features {
+        Features::Auto => Backend::Auto,
+        Features::Dinov2 => Backend::Dinov2,
+        Features::Descriptor => Backend::Descriptor,
+    };
+    let chosen = choose_backend(choice, Provision::with_offline(m.offline), &mut |line| {
+        eprintln!("models: {line}");
+    })
+    .map_err(|e| CliError(format!("DINOv2 is not available: {e}")))?;
+    if let Some(why) = &chosen.fallback {
+        eprintln!(
+            "note: {why}\nnote: using the classical descriptor instead, which is much less accurate \
+             (`--features dinov2` makes this an error)"
+        );
+    }
+    Ok((chosen.extractor, chosen.label))
+}
+
+/// A coarse configuration: iterations, hypotheses and the upright turn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Coarse {
+    pub(crate) iterations: usize,
+    pub(crate) hypotheses: HypothesisConfig,
+    pub(crate) upright: UprightConfig,
+}
+
+impl Coarse {
+    /// The configuration the command line asks for.
+    pub(crate) fn of(m: &MethodArgs) -> Self {
+        Self {
+            iterations: m.iterations,
+            hypotheses: if m.no_hypotheses {
+                HypothesisConfig::OFF
+            } else {
+                HypothesisConfig::default()
+            },
+            upright: if m.no_upright {
+                UprightConfig::OFF
+            } else {
+                UprightConfig::default()
+            },
+        }
+    }
+}
+
+pub(crate) fn estimator(
+    ex: &Arc<dyn FeatureExtractor>,
+    m: &MethodArgs,
+    c: Coarse,
+    refine: Option<RefinementSetup>,
+) -> Result<Estimator, CliError> {
+    let mut config = EstimatorConfig {
+        iterations: c.iterations,
+        hypotheses: c.hypotheses,
+        upright: c.upright,
+        ..EstimatorConfig::default()
+    };
+    config.ransac.seed = m.ransac_seed;
+    config.max_depth_m = m.max_depth_m;
+    let mut b = Estimator::builder().extractor(ex.clone()).config(config);
+    if let Some(r) = refine {
+        b = b.refinement(r);
+    }
+    Ok(b.build()?)
+}
+
+/// A reference mesh, checked to have an extent (the estimator normalises it
+/// to the NOCS frame itself).
+pub(crate) fn load_reference(path: &Path) -> Result<Mesh, CliError> {
+    let mesh = load_mesh(path)?;
+    if !mesh.aabb().is_some_and(|b| b.diagonal() > 0.0) {
+        return Err(CliError(format!(
+            "{}: the mesh has no extent (all vertices at one point); a reference mesh needs a shape",
+            path.display()
+        )));
+    }
+    Ok(mesh)
+}
+
+/// What a row adds on top of the main coarse estimate.
+pub(crate) enum Post {
+    /// The refinement (paper 3.3) with these settings.
+    Refine(Box<RefinementSetup>),
+    /// The classical scaled-ICP baseline (20 iterations).
+    Icp,
+}
+
+/// One configuration of the method and what it produced. A coarse row owns
+/// an estimator and its reference models; a row built on the main coarse
+/// estimate (`Post`) uses the main row's, which are the same.
+pub(crate) struct Row {
+    pub(crate) label: String,
+    pub(crate) kind: Kind,
+    pub(crate) references: BTreeMap<String, ReferenceModel>,
+    /// One tally per perturbation.
+    pub(crate) tallies: Vec<Tally>,
+}
+
+/// What one row produced under one perturbation.
+#[derive(Default)]
+pub(crate) struct Tally {
+    pub(crate) results: Vec<ObjectResult>,
+    pub(crate) timings: Vec<Timings>,
+    pub(crate) failures: usize,
+    pub(crate) ids: Vec<String>,
+}
+
+/// A coarse configuration, or a step on top of the main coarse estimate.
+pub(crate) enum Kind {
+    Coarse(Box<Estimator>),
+    Post(Post),
+}
+
+impl Row {
+    pub(crate) fn new(label: String, kind: Kind) -> Self {
+        Self {
+            label,
+            kind,
+            references: BTreeMap::new(),
+            tallies: Vec::new(),
+        }
+    }
+
+    /// Builds the reference model of a category on first use (coarse rows).
+    pub(crate) fn ensure_reference(
+        &mut self,
+        category: &Category,
+        load: &dyn Fn(&Category) -> Result<Mesh, CliError>,
+    ) -> Result<(), CliError> {
+        let key = category.name().to_string();
+        if let Kind::Coarse(estimator) = &self.kind
+            && !self.references.contains_key(&key)
+        {
+            let model = estimator.reference(load(category)?, category.clone())?;
+            self.references.insert(key, model);
+        }
+        Ok(())
+    }
+
+    /// The estimator and reference model of a coarse row.
+    pub(crate) fn model(
+        &self,
+        category: &Category,
+    ) -> Result<(&Estimator, &ReferenceModel), CliError> {
+        match (&self.kind, self.references.get(category.name())) {
+            (Kind::Coarse(e), Some(model)) => Ok((e, model)),
+            _ => Err(CliError(format!("no reference model for {category}"))),
+        }
+    }
+
+    /// This row's estimate of one object. `main` is the main coarse row
+    /// and `coarse` its estimate (for the rows built on it).
+    pub(crate) fn estimate(
+        &self,
+        main: &Row,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        category: &Category,
+        coarse: Option<&PoseEstimate>,
+    ) -> Result<PoseEstimate, CliError> {
+        let post = match &self.kind {
+            Kind::Coarse(_) => {
+                let (estimator, model) = self.model(category)?;
+                return Ok(estimator.estimate(frame, mask, model)?);
+            }
+            Kind::Post(post) => post,
+        };
+        let (estimator, model) = main.model(category)?;
+        let coarse = coarse.ok_or_else(|| CliError("the coarse estimate failed".into()))?;
+        match post {
+            Post::Refine(setup) => Ok(estimator.refine(frame, mask, model, coarse, setup)?),
+            Post::Icp => Ok(estimator.refine_icp(frame, mask, model, coarse, 20)?),
+        }
+    }
+
+    /// Records one estimate under perturbation `p` (a failure counts as a
+    /// miss in every column).
+    pub(crate) fn record(
+        &mut self,
+        p: usize,
+        id: &str,
+        gt: &ObjectPose,
+        e: Result<PoseEstimate, CliError>,
+    ) -> Option<PoseEstimate> {
+        if self.tallies.len() <= p {
+            self.tallies.resize_with(p + 1, Tally::default);
+        }
+        let label = &self.label;
+        let t = &mut self.tallies[p];
+        t.ids.push(id.to_string());
+        match e {
+            Ok(e) => {
+                let est = ObjectPose::new(gt.category.clone(), e.pose, e.extents);
+                t.results
+                    .push(ObjectResult::new(gt, &est, IouMode::Corrected));
+                t.timings.push(e.timings);
+                Some(e)
+            }
+            Err(err) => {
+                eprintln!("\nwarning: {label} failed on a {}: {}", gt.category, err.0);
+                t.failures += 1;
+                t.results.push(ObjectResult::miss(gt));
+                None
+            }
+        }
+    }
+
+    /// The tally of perturbation `p` (empty when nothing was recorded).
+    pub(crate) fn tally(&self, p: usize) -> Option<&Tally> {
+        self.tallies.get(p)
+    }
+}
+
+/// The refinement settings of the command line.
+pub(crate) fn refinement(m: &MethodArgs) -> Option<RefinementSetup> {
+    if m.no_refine {
+        return None;
+    }
+    Some(RefinementSetup {
+        align: match m.align {
+            Align::Fpfh => AlignSource::Fpfh(Fpfh::default()),
+            Align::Lifted2d => AlignSource::Lifted2d,
+            Align::None => AlignSource::None,
+        },
+        ..RefinementSetup::default()
+    })
+}
+
+/// The rows: the main coarse configuration first, then (with `ablation`)
+/// the other coarse configurations, then the rows built on the main coarse
+/// estimate (scaled ICP and the refinement variants). Returns the rows and
+/// the index of the main row (the full method).
+pub(crate) fn rows(
+    ex: &Arc<dyn FeatureExtractor>,
+    label: &str,
+    m: &MethodArgs,
+    table: &TableArgs,
+) -> Result<(Vec<Row>, usize), CliError> {
+    let main = Coarse::of(m);
+    let name = |c: &Coarse| {
+        let h = c.hypotheses;
+        let hyp = if h == HypothesisConfig::OFF {
+            String::new()
+        } else if h == HypothesisConfig::SPINS_ONLY {
+            " + spin hypotheses".to_string()
+        } else if h == HypothesisConfig::default() {
+            " + hypotheses".to_string()
+        } else {
+            format!(
+                " + spins{}{}{}",
+                if h.flips || h.upright {
+                    ", flips, upright"
+                } else {
+                    ""
+                },
+                if h.visible_iou { ", visible IoU" } else { "" },
+                if h.features { ", features" } else { "" },
+            )
+        };
+        format!(
+            "{label}, {} it.{hyp}{}",
+            c.iterations,
+            if c.upright.enabled {
+                ", upright roll"
+            } else {
+                ""
+            }
+        )
+    };
+    let mut configs = vec![(name(&main), main)];
+    let mut add = |c: Coarse, label: Option<&str>| {
+        if !configs.iter().any(|(_, x)| *x == c) {
+            configs.push((label.map_or_else(|| name(&c), str::to_string), c));
+        }
+    };
+    if table.ablation {
+        for (iterations, h) in [(1, false), (2, false), (1, true), (2, true)] {
+            add(
+                Coarse {
+                    iterations,
+                    hypotheses: if h {
+                        HypothesisConfig::default()
+                    } else {
+                        HypothesisConfig::OFF
+                    },
+                    ..main
+                },
+                None,
+            );
+        }
+    }
+    if table.robust_ablation {
+        // Each step adds one change of the robust-pose work to the first release.
+        let first = HypothesisConfig::SPINS_ONLY;
+        let steps = [
+            (
+                first,
+                UprightConfig::OFF,
+                "first release (spins, no upright roll)",
+            ),
+            (first, UprightConfig::default(), "+ upright roll"),
+            (
+                HypothesisConfig {
+                    flips: true,
+                    upright: true,
+                    expand_top: true,
+                    ..first
+                },
+                UprightConfig::default(),
+                "+ flip and upright hypotheses, upright prior",
+            ),
+            (
+                HypothesisConfig {
+                    flips: true,
+                    upright: true,
+                    expand_top: true,
+                    visible_iou: true,
+                    ..first
+                },
+                UprightConfig::default(),
+                "+ occlusion-aware IoU",
+            ),
+            (
+                HypothesisConfig::default(),
+                UprightConfig::default(),
+                "+ feature agreement (default)",
+            ),
+        ];
+        for (hypotheses, upright, what) in steps {
+            let c = Coarse {
+                iterations: main.iterations,
+                hypotheses,
+                upright,
+            };
+            add(c, Some(&format!("{label}, {what}")));
+        }
+    }
+    let mut rows = configs
+        .into_iter()
+        .map(|(label, c)| {
+            let e = estimator(ex, m, c, None)?;
+            Ok(Row::new(label, Kind::Coarse(Box::new(e))))
+        })
+        .collect::<Result<Vec<_>, CliError>>()?;
+    let base = name(&main);
+    let mut post: Vec<(String, Post)> = Vec::new();
+    if table.ablation || table.refine_ablation {
+        post.push((format!("{base} + scaled ICP"), Post::Icp));
+        let full = RefinementSetup::default();
+        let mut no_align = full.clone();
+        no_align.align = AlignSource::None;
+        post.push((
+            format!("{base} + refinement w/o L_g"),
+            Post::Refine(Box::new(no_align)),
+        ));
+        let mut no_deform = full.clone();
+        no_deform.config.deform = false;
+        post.push((
+            format!("{base} + refinement w/o deformation"),
+            Post::Refine(Box::new(no_deform)),
+        ));
+        let mut lifted = full.clone();
+        lifted.align = AlignSource::Lifted2d;
+        post.push((
+            format!("{base} + refinement, L_g on lifted 2D features"),
+            Post::Refine(Box::new(lifted)),
+        ));
+    }
+    let mut main_row = 0;
+    if let Some(setup) = refinement(m) {
+        let what = match setup.align {
+            AlignSource::Lifted2d => "L_g on lifted 2D features",
+            AlignSource::None => "w/o L_g",
+            _ => "L_g on FPFH",
+        };
+        post.push((
+            format!("{base} + refinement ({what}), full"),
+            Post::Refine(Box::new(setup)),
+        ));
+        main_row = rows.len() + post.len() - 1;
+    }
+    for (label, p) in post {
+        rows.push(Row::new(label, Kind::Post(p)));
+    }
+    Ok((rows, main_row))
+}
