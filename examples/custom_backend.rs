@@ -62,10 +62,7 @@ fn main() -> ExitCode {
     let run = || -> Result<(), Box<dyn std::error::Error>> {
         // Fuse the custom backend with the embedded descriptor (eq. 1, weights 0.7 / 0.3).
         // Both use the same 8x8 grid here because DenseDescriptor's patch is set to match.
-        let dense = DenseDescriptor {
-            input_size: 128,
-            patch: 16,
-        };
+        let dense = DenseDescriptor::new(128, 16);
         let fa = fuse(&[
             (&PatchColour.extract(&a, None)?, 0.7),
             (&dense.extract(&a, None)?, 0.3),
@@ -75,16 +72,11 @@ fn main() -> ExitCode {
             (&dense.extract(&b, None)?, 0.3),
         ])?;
         let all = vec![true; 64];
-        let m = match_cells(
-            &fa,
-            &all,
-            &fb,
-            &all,
-            &MatchConfig {
-                m: 10,
-                ..MatchConfig::default()
-            },
-        )?;
+        let m = match_cells(&fa, &all, &fb, &all, &{
+            let mut c = MatchConfig::default();
+            c.m = 10;
+            c
+        })?;
         println!(
             "{} matches, confidence {:.3}",
             m.matches.len(),

@@ -96,13 +96,15 @@ pub fn correspondence_precision(
     let rendering = CpuRasterizer::default().render(reference, &obj.gt.pose, &crop_k)?;
     let maps = extractor.extract_batch(&[(&target_img, Some(crop)), (&rendering.color, None)])?;
     let (tmap, rmap) = (&maps[0], &maps[1]);
-    let pair = PairConfig {
-        pca_dims: setup.pca_dims,
-        matching: MatchConfig {
-            m: setup.m,
-            ..MatchConfig::default()
-        },
-        ..PairConfig::default()
+    let pair = {
+        let mut c = PairConfig::default();
+        c.pca_dims = setup.pca_dims;
+        c.matching = {
+            let mut c = MatchConfig::default();
+            c.m = setup.m;
+            c
+        };
+        c
     };
     let (matches, lifted) = correspond_pair(frame, &obj.mask, tmap, rmap, &rendering, &pair)?;
     let inv = obj.gt.pose.inverse();

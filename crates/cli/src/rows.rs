@@ -72,12 +72,10 @@ pub(crate) fn estimator(
     c: Coarse,
     refine: Option<RefinementSetup>,
 ) -> Result<Estimator, CliError> {
-    let mut config = EstimatorConfig {
-        iterations: c.iterations,
-        hypotheses: c.hypotheses,
-        upright: c.upright,
-        ..EstimatorConfig::default()
-    };
+    let mut config = EstimatorConfig::default();
+    config.iterations = c.iterations;
+    config.hypotheses = c.hypotheses;
+    config.upright = c.upright;
     config.ransac.seed = m.ransac_seed;
     config.max_depth_m = m.max_depth_m;
     let mut b = Estimator::builder().extractor(ex.clone()).config(config);
@@ -239,13 +237,14 @@ pub(crate) fn refinement(m: &MethodArgs) -> Option<RefinementSetup> {
     if m.no_refine {
         return None;
     }
-    Some(RefinementSetup {
-        align: match m.align {
+    Some({
+        let mut c = RefinementSetup::default();
+        c.align = match m.align {
             Align::Fpfh => AlignSource::Fpfh(Fpfh::default()),
             Align::Lifted2d => AlignSource::Lifted2d,
             Align::None => AlignSource::None,
-        },
-        ..RefinementSetup::default()
+        };
+        c
     })
 }
 
@@ -315,6 +314,12 @@ pub(crate) fn rows(
     if table.robust_ablation {
         // Each step adds one change of the robust-pose work to the first release.
         let first = HypothesisConfig::SPINS_ONLY;
+        let mut turns = first;
+        turns.flips = true;
+        turns.upright = true;
+        turns.expand_top = true;
+        let mut visible = turns;
+        visible.visible_iou = true;
         let steps = [
             (
                 first,
@@ -323,26 +328,11 @@ pub(crate) fn rows(
             ),
             (first, UprightConfig::default(), "+ upright roll"),
             (
-                HypothesisConfig {
-                    flips: true,
-                    upright: true,
-                    expand_top: true,
-                    ..first
-                },
+                turns,
                 UprightConfig::default(),
                 "+ flip and upright hypotheses, upright prior",
             ),
-            (
-                HypothesisConfig {
-                    flips: true,
-                    upright: true,
-                    expand_top: true,
-                    visible_iou: true,
-                    ..first
-                },
-                UprightConfig::default(),
-                "+ occlusion-aware IoU",
-            ),
+            (visible, UprightConfig::default(), "+ occlusion-aware IoU"),
             (
                 HypothesisConfig::default(),
                 UprightConfig::default(),

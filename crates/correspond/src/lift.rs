@@ -19,6 +19,7 @@ pub struct Correspondence3d {
 
 /// Lifting settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct LiftConfig {
     /// Fewest valid pixels (masked with valid depth, or covered in the
     /// rendering) a cell needs; cells with fewer are dropped.

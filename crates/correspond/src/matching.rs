@@ -15,6 +15,7 @@ pub enum Selection {
 
 /// Matching settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct MatchConfig {
     /// Correspondences kept per image pair (the paper's `M`).
     pub m: usize,
@@ -46,6 +47,7 @@ pub struct CellMatch {
 
 /// The selected matches of one image pair.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct MatchResult {
     /// Matches, best first.
     pub matches: Vec<CellMatch>,

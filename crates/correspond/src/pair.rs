@@ -8,6 +8,7 @@ use crate::{
 
 /// Settings of [`correspond_pair`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct PairConfig {
     /// PCA dimensions of the joint reduction (0: no PCA).
     pub pca_dims: usize,

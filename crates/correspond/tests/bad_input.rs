@@ -30,16 +30,12 @@ fn empty_masks_are_errors() {
         Err(CorrespondError::Mismatch(_))
     ));
     // Matching a map with itself: every cell is its own mutual nearest neighbour.
-    let r = match_cells(
-        &m,
-        &all,
-        &m,
-        &all,
-        &MatchConfig {
-            m: 1000,
-            selection: Selection::Mutual,
-        },
-    )
+    let r = match_cells(&m, &all, &m, &all, &{
+        let mut c = MatchConfig::default();
+        c.m = 1000;
+        c.selection = Selection::Mutual;
+        c
+    })
     .unwrap();
     assert!(
         r.matches

@@ -160,6 +160,7 @@ pub fn pose_errors(gt: &ObjectPose, est: &ObjectPose) -> (f64, f64) {
 
 /// Per-object evaluation result.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct ObjectResult {
     /// Category.
     pub category: Category,
@@ -216,6 +217,7 @@ impl ObjectResult {
 /// estimates (rotation error above [`FLIP_DEG`]) and, for mugs with a
 /// visible handle, the median full rotation error.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
 pub struct FlipStats {
     /// Flipped estimates, percent.
     pub flip_pct: f64,
@@ -248,6 +250,7 @@ impl FlipStats {
 /// Accuracies in the layout of the paper's Table 1 (percent), averaged per
 /// category and then over categories.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct AccuracyTable {
     /// Per category: objects and the six accuracies.
     pub per_category: BTreeMap<String, (usize, [f64; 6])>,

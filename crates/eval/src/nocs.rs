@@ -39,6 +39,7 @@ pub const HANDLE_VISIBLE_PX: usize = 30;
 
 /// One annotated object of a NOCS frame.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct NocsObject {
     /// Instance id in the mask image.
     pub instance_id: u8,
@@ -58,6 +59,7 @@ pub struct NocsObject {
 
 /// One NOCS frame with its objects.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct NocsFrame {
     /// `<scene>/<frame>`, e.g. `scene_1/0000`.
     pub id: String,
@@ -72,6 +74,7 @@ pub struct NocsFrame {
 
 /// An object [`load_frame`] could not evaluate.
 #[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct Skipped {
     /// Its instance id in `meta.txt` (`None` for a GT-pickle entry that
     /// matched no instance).
@@ -325,10 +328,8 @@ pub fn load_frame(
                 1.0,
             ));
         }
-        let cfg = RansacConfig {
-            threshold: Threshold::Absolute(0.01),
-            ..RansacConfig::default()
-        };
+        let mut cfg = RansacConfig::default();
+        cfg.threshold = Threshold::Absolute(0.01);
         let r = ransac_similarity(&corr, &cfg)?;
         let pose = r.model.ok_or_else(|| EvalError::Format {
             path: sibling(prefix, "coord.png"),

@@ -20,11 +20,19 @@ const BINS: usize = 8;
 /// shape and appearance, which helps when reference and target look alike;
 /// it carries no semantics, so expect it to lose to DINOv2 across instances.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct DenseDescriptor {
     /// Side of the square input the crop is resampled to (pixels).
     pub input_size: u32,
     /// Cell side (pixels of the input): 14 gives the same grid as ViT-S/14.
     pub patch: u32,
+}
+
+impl DenseDescriptor {
+    /// A descriptor resampling crops to `input_size` pixels with `patch`-pixel cells.
+    pub const fn new(input_size: u32, patch: u32) -> Self {
+        Self { input_size, patch }
+    }
 }
 
 impl Default for DenseDescriptor {

@@ -54,6 +54,7 @@ pub fn block_output(block: usize) -> String {
 
 /// Where the ONNX Runtime library of one platform comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct Platform {
     /// `std::env::consts::OS`.
     pub os: &'static str,
@@ -229,6 +230,7 @@ pub fn cache_dir() -> PathBuf {
 
 /// Paths of the provisioned files.
 #[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct ModelPaths {
     /// The ONNX Runtime library.
     pub runtime: PathBuf,
@@ -272,6 +274,7 @@ pub enum FileState {
 
 /// What [`status`] found in a cache directory.
 #[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct Status {
     /// The paths.
     pub paths: ModelPaths,

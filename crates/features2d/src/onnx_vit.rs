@@ -19,6 +19,7 @@ use crate::{CropRect, FeatureExtractor, FeatureMap, Features2dError, resample_cr
 /// (the default), an official DINOv2 export with registers (`skip_tokens =
 /// 5`), or a Stable Diffusion feature extractor wrapped to emit tokens.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct OnnxVitConfig {
     /// The (prepared) model file.
     pub model: PathBuf,
@@ -59,6 +60,13 @@ impl OnnxVitConfig {
             std: [0.229, 0.224, 0.225],
             threads: 0,
         }
+    }
+}
+
+impl Default for OnnxVitConfig {
+    /// DINOv2 ViT-S/14, block 9 at 224 px (the method's setting).
+    fn default() -> Self {
+        Self::dinov2(9, 224)
     }
 }
 

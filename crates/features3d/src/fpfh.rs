@@ -89,6 +89,7 @@ pub fn estimate_normals(
 /// FPFH settings; radii are fractions of the point set's bounding-box
 /// diagonal, so one setting serves objects of any size.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct Fpfh {
     /// Neighbours for the normal estimate (when normals are not given).
     pub normal_k: usize,

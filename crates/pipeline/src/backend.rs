@@ -30,6 +30,7 @@ pub enum Backend {
 
 /// The backend [`choose_backend`] settled on.
 #[derive(Clone)]
+#[non_exhaustive]
 pub struct ChosenBackend {
     /// The extractor.
     pub extractor: Arc<dyn FeatureExtractor>,

@@ -81,6 +81,7 @@ pub(crate) struct CompareTarget {
 
 /// Scores of one hypothesis.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct CompareScore {
     /// IoU of the rendered and target masks in the comparison crop, not
     /// counting rendered pixels the depth says may be hidden.

@@ -6,7 +6,7 @@ use std::time::Instant;
 use nalgebra::{Point3, Rotation3, Unit, Vector3};
 use rayon::prelude::*;
 use universal6d_core::{Category, DepthImage, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
-use universal6d_correspond::{CorrespondError, MatchConfig, PairConfig, correspond_pair};
+use universal6d_correspond::{CorrespondError, PairConfig, correspond_pair};
 use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap, fuse};
 use universal6d_refine::{RefineTarget, icp_refine};
 use universal6d_registration::support_plane;
@@ -51,6 +51,7 @@ impl ReferenceModel {
 
 /// Diagnostics of one reference view.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct ViewDiagnostics {
     /// Azimuth of the initial view, degrees.
     pub azimuth_deg: f64,
@@ -275,6 +276,7 @@ pub fn upright_roll(frame: &RgbdFrame, mask: &Mask, up: &Vector3<f64>) -> Option
 
 /// A scored pose hypothesis.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct Hypothesis {
     /// Where it came from.
     pub source: HypothesisSource,
@@ -291,6 +293,7 @@ pub struct Hypothesis {
 
 /// Where the time of one estimate went, milliseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[non_exhaustive]
 pub struct Timings {
     /// Feature extraction (network forward passes).
     pub features_ms: f64,
@@ -317,6 +320,7 @@ impl Timings {
 
 /// The result of [`Estimator::estimate`].
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct PoseEstimate {
     /// Object-to-camera similarity.
     pub pose: Sim3,
@@ -756,14 +760,9 @@ impl Estimator {
         render: &Rendering,
         timings: &mut Timings,
     ) -> Result<Option<ViewPose>, PipelineError> {
-        let pair = PairConfig {
-            pca_dims: self.config.pca_dims,
-            matching: MatchConfig {
-                m: self.config.matches,
-                ..MatchConfig::default()
-            },
-            ..PairConfig::default()
-        };
+        let mut pair = PairConfig::default();
+        pair.pca_dims = self.config.pca_dims;
+        pair.matching.m = self.config.matches;
         let t = Instant::now();
         let result = correspond_pair(frame, mask, tmap, rmap, render, &pair);
         timings.correspond_ms += ms(t);
@@ -1128,7 +1127,7 @@ impl Estimator {
                 self.renderer.as_ref(),
                 &reference.mesh,
                 &c.pose,
-                hyp.depth_tolerance,
+                hyp.depth_tolerance_m,
                 field,
             )?;
             Ok(Hypothesis {

@@ -186,6 +186,7 @@ pub enum PipelineError {
 
 /// Pose hypotheses and their render-and-compare scoring (not in the paper).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct HypothesisConfig {
     /// Score every view's pose, not only the most confident one's.
     pub per_view: bool,
@@ -196,7 +197,7 @@ pub struct HypothesisConfig {
     /// Side of the comparison crop, pixels.
     pub compare_size: u32,
     /// Depth agreement tolerance, metres.
-    pub depth_tolerance: f64,
+    pub depth_tolerance_m: f64,
     /// Also try the most confident pose upside down (180° about the
     /// object's `x` and `z` axes).
     pub flips: bool,
@@ -226,7 +227,7 @@ impl HypothesisConfig {
         per_view: false,
         spins: 0,
         compare_size: 96,
-        depth_tolerance: 0.02,
+        depth_tolerance_m: 0.02,
         flips: false,
         upright: false,
         features: false,
@@ -307,6 +308,7 @@ impl UprightConfig {
 /// gives a value (4 views, PCA 64, up to 1,000 RANSAC hypotheses, 2
 /// iterations).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct EstimatorConfig {
     /// Reference views.
     pub views: usize,
@@ -349,9 +351,10 @@ impl Default for EstimatorConfig {
             matches: 50,
             iterations: 2,
             guard: true,
-            ransac: RansacConfig {
-                threshold: Threshold::Relative(0.05),
-                ..RansacConfig::default()
+            ransac: {
+                let mut c = RansacConfig::default();
+                c.threshold = Threshold::Relative(0.05);
+                c
             },
             hypotheses: HypothesisConfig::default(),
             upright: UprightConfig::default(),
@@ -386,10 +389,10 @@ impl EstimatorConfig {
                 "at least 8 pixels",
             );
         }
-        let t = self.hypotheses.depth_tolerance;
+        let t = self.hypotheses.depth_tolerance_m;
         if !(t.is_finite() && t > 0.0) {
             return bad(
-                "hypotheses.depth_tolerance",
+                "hypotheses.depth_tolerance_m",
                 t,
                 "a positive distance in metres",
             );

@@ -45,6 +45,7 @@ impl std::fmt::Debug for AlignSource {
 
 /// Settings of the refinement stage.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct RefinementSetup {
     /// The optimiser's settings.
     pub config: RefineConfig,
@@ -76,6 +77,7 @@ impl Default for RefinementSetup {
 
 /// What the refinement did.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct RefinementDiagnostics {
     /// Total loss before each step and after the last.
     pub losses: Vec<f64>,
@@ -187,7 +189,7 @@ impl Estimator {
             let rendered =
                 self.renderer
                     .render(&reference.mesh, &coarse.pose, &target.intrinsics)?;
-            target.ignore_hidden(&rendered.depth, self.config.hypotheses.depth_tolerance)?;
+            target.ignore_hidden(&rendered.depth, self.config.hypotheses.depth_tolerance_m)?;
         }
         let (features, features_ms) =
             self.align_features(&setup.align, frame, mask, reference, coarse, &target)?;

@@ -13,10 +13,11 @@ use universal6d_pipeline::{
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
 fn coarse() -> Estimator {
-    let config = EstimatorConfig {
-        hypotheses: HypothesisConfig::OFF,
-        upright: universal6d_pipeline::UprightConfig::OFF,
-        ..EstimatorConfig::default()
+    let config = {
+        let mut c = EstimatorConfig::default();
+        c.hypotheses = HypothesisConfig::OFF;
+        c.upright = universal6d_pipeline::UprightConfig::OFF;
+        c
     };
     Estimator::builder()
         .extractor(Arc::new(DenseDescriptor::default()))

@@ -15,9 +15,10 @@ use universal6d_synth::{SceneConfig, generate, reference_instance};
 fn estimator(hypotheses: HypothesisConfig) -> Estimator {
     Estimator::builder()
         .extractor(Arc::new(DenseDescriptor::default()))
-        .config(EstimatorConfig {
-            hypotheses,
-            ..EstimatorConfig::default()
+        .config({
+            let mut c = EstimatorConfig::default();
+            c.hypotheses = hypotheses;
+            c
         })
         .build()
         .unwrap()
@@ -137,9 +138,10 @@ fn builder_and_inputs_fail_clearly() {
     ));
     let e = Estimator::builder()
         .extractor(Arc::new(DenseDescriptor::default()))
-        .config(EstimatorConfig {
-            iterations: 0,
-            ..EstimatorConfig::default()
+        .config({
+            let mut c = EstimatorConfig::default();
+            c.iterations = 0;
+            c
         })
         .build()
         .unwrap_err();
@@ -225,9 +227,10 @@ fn refinement_stage_runs_deterministically_with_every_feature_source() {
         AlignSource::Lifted2d,
         AlignSource::Fpfh(Fpfh::default()),
     ] {
-        let setup = RefinementSetup {
-            align,
-            ..RefinementSetup::default()
+        let setup = {
+            let mut c = RefinementSetup::default();
+            c.align = align;
+            c
         };
         let x = est
             .refine(&scene.frame, &o.mask, &r, &coarse, &setup)

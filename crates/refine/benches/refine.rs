@@ -33,11 +33,9 @@ fn bench(c: &mut Criterion) {
         gt.scale,
     )
     .unwrap();
-    let refiner = Refiner::new(RefineConfig {
-        plateau: 0.0, // always the full 80 steps
-        ..RefineConfig::default()
-    })
-    .unwrap();
+    let mut config = RefineConfig::default();
+    config.plateau = 0.0; // always the full 80 steps
+    let refiner = Refiner::new(config).unwrap();
     let mut g = c.benchmark_group("refine");
     g.sample_size(10);
     g.bench_function("80 steps, 1026 vertices, 64x64 mask", |b| {

@@ -43,9 +43,13 @@ mod problem;
 pub use icp::icp_refine;
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;
-pub use problem::{
-    AlignFeatures, Gradient, LossTerms, Params, Problem, RefineTarget, visible_vertices,
-};
+pub use problem::{AlignFeatures, LossTerms, RefineTarget, visible_vertices};
+/// The optimisation problem itself, for the finite-difference gradient
+/// checks (feature `test-utils`); not part of the API.
+#[cfg(any(test, feature = "test-utils"))]
+pub use problem::{Gradient, Params, Problem};
+#[cfg(not(any(test, feature = "test-utils")))]
+use problem::{Params, Problem};
 
 use nalgebra::Vector3;
 use universal6d_core::{Mesh, Sim3};
@@ -88,6 +92,7 @@ pub enum RefineError {
 /// open): measured on the recovery case, the paper's values leave the
 /// Chamfer term without effect and hold the pose at its start.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct LossWeights {
     /// Mask `α_m`.
     pub mask: f64,
@@ -127,6 +132,7 @@ impl Default for LossWeights {
 
 /// Settings of the refinement.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct RefineConfig {
     /// Adam steps (the paper: 80).
     pub steps: usize,
@@ -177,11 +183,7 @@ impl Default for RefineConfig {
             use_align: true,
             plateau: 1e-4,
             patience: 15,
-            silhouette: SoftSilhouetteParams {
-                sigma: 1.0,
-                k_nearest: 8,
-                epsilon: 1e-4,
-            },
+            silhouette: SoftSilhouetteParams::new(1.0, 8, 1e-4),
         }
     }
 }

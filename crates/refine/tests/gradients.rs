@@ -95,11 +95,7 @@ fn data_terms_match_finite_differences() {
         })
         .collect();
     // Untruncated aggregation: the loss is smooth and the gradient exact.
-    let params = SoftSilhouetteParams {
-        sigma: 1.0,
-        k_nearest: 64,
-        epsilon: 1e-9,
-    };
+    let params = SoftSilhouetteParams::new(1.0, 64, 1e-9);
     let f = |q: &[Point3<f64>]| {
         mask_loss(q, &mesh.triangles, &k, &target, &[], params)
             .unwrap()
@@ -231,13 +227,10 @@ fn total_gradient_matches_finite_differences_for_every_parameter() {
         depth: Vec::new(),
         ignore: Vec::new(),
     };
-    let cfg = RefineConfig {
-        silhouette: SoftSilhouetteParams {
-            sigma: 1.0,
-            k_nearest: 64,
-            epsilon: 1e-9,
-        },
-        ..RefineConfig::default()
+    let cfg = {
+        let mut c = RefineConfig::default();
+        c.silhouette = SoftSilhouetteParams::new(1.0, 64, 1e-9);
+        c
     };
     let problem = Problem::new(&mesh, &coarse, &target, &cfg).unwrap();
     let mut x = Params::zero(mesh.positions.len());

@@ -12,10 +12,11 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("ransac_umeyama_1000");
     for m in [50usize, 100, 500] {
         let s = synthetic::scenario(1, m, 0.5, 0.001);
-        let config = RansacConfig {
-            threshold: Threshold::Relative(0.01),
-            confidence: 1.0,
-            ..RansacConfig::default()
+        let config = {
+            let mut c = RansacConfig::default();
+            c.threshold = Threshold::Relative(0.01);
+            c.confidence = 1.0;
+            c
         };
         g.bench_with_input(
             BenchmarkId::from_parameter(m),

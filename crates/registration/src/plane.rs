@@ -104,6 +104,7 @@ pub fn fit_plane(points: &[Point3<f64>], config: &RansacConfig) -> Result<Ransac
 
 /// The plane an object stands on, fitted around its mask.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct SupportPlane {
     /// The plane, its normal oriented towards the camera (the "up" of a
     /// table seen from above).

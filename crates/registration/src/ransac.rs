@@ -141,6 +141,7 @@ pub enum Threshold {
 /// RANSAC settings. The defaults follow the paper (up to 1,000 hypotheses);
 /// the early stop at 99.9 % confidence and local optimisation are on.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct RansacConfig {
     /// Maximum number of hypotheses (degenerate samples count).
     pub max_iters: usize,

@@ -164,7 +164,11 @@ proptest! {
         prop_assert_eq!(umeyama(&same, &dst2, None).unwrap_err(), RegistrationError::Degenerate(Degeneracy::CoincidentPoints));
         // RANSAC over degenerate data: no panic, no model.
         let corr: Vec<_> = line.iter().zip(&dst).map(|(s, d)| Correspondence::new(*s, *d, 1.0)).collect();
-        let r = ransac_similarity(&corr, &RansacConfig { max_iters: 50, ..RansacConfig::default() }).unwrap();
+        let r = ransac_similarity(&corr, &{
+            let mut c = RansacConfig::default();
+            c.max_iters = 50;
+            c
+        }).unwrap();
         prop_assert!(r.model.is_none());
         prop_assert_eq!(r.iterations, 50);
     }
@@ -224,9 +228,10 @@ fn scenario(seed: u64, n: usize, outlier_ratio: f64) -> (Sim3, Vec<Correspondenc
 
 #[test]
 fn robust_to_80_percent_outliers() {
-    let config = RansacConfig {
-        threshold: Threshold::Relative(0.01),
-        ..RansacConfig::default()
+    let config = {
+        let mut c = RansacConfig::default();
+        c.threshold = Threshold::Relative(0.01);
+        c
     };
     let seeds = 200;
     let mut ok = 0;
@@ -238,7 +243,9 @@ fn robust_to_80_percent_outliers() {
                 .unwrap()
                 .diagonal()
         };
-        let r = ransac_similarity(&corr, &RansacConfig { seed, ..config }).unwrap();
+        let mut seeded = config;
+        seeded.seed = seed;
+        let r = ransac_similarity(&corr, &seeded).unwrap();
         if let Some(m) = r.model {
             let rot_deg = m.rotation_angle_deg(&truth);
             let trans = (m.translation - truth.translation).norm();
@@ -254,10 +261,11 @@ fn robust_to_80_percent_outliers() {
 #[test]
 fn deterministic_given_seed_on_any_thread() {
     let (_, corr) = scenario(42, 300, 0.5);
-    let config = RansacConfig {
-        seed: 9,
-        confidence: 1.0,
-        ..RansacConfig::default()
+    let config = {
+        let mut c = RansacConfig::default();
+        c.seed = 9;
+        c.confidence = 1.0;
+        c
     };
     let a = ransac_similarity(&corr, &config).unwrap();
     let b = ransac_similarity(&corr, &config).unwrap();
@@ -272,7 +280,9 @@ fn deterministic_given_seed_on_any_thread() {
     assert!(from_threads.iter().all(|r| *r == a));
     // Another seed draws other samples, yet local optimisation and the
     // final refit converge to the same inlier set.
-    let other = ransac_similarity(&corr, &RansacConfig { seed: 10, ..config }).unwrap();
+    let mut reseeded = config;
+    reseeded.seed = 10;
+    let other = ransac_similarity(&corr, &reseeded).unwrap();
     assert_eq!(other.inliers, a.inliers);
 }
 
@@ -289,13 +299,11 @@ fn final_refit_uses_weights() {
         c.dst = shifted.apply(&c.src);
         c.weight = 10.0;
     }
-    let r = ransac_similarity(
-        &corr,
-        &RansacConfig {
-            threshold: Threshold::Relative(0.05),
-            ..RansacConfig::default()
-        },
-    )
+    let r = ransac_similarity(&corr, &{
+        let mut c = RansacConfig::default();
+        c.threshold = Threshold::Relative(0.05);
+        c
+    })
     .unwrap();
     let m = r.model.unwrap();
     let d_heavy = (m.translation - shifted.translation).norm();
@@ -308,10 +316,11 @@ fn final_refit_uses_weights() {
 fn packed_scoring_matches_exact_scoring() {
     for seed in 0..20 {
         let (_, corr) = scenario(seed, 300, 0.5);
-        let config = RansacConfig {
-            seed,
-            threshold: Threshold::Relative(0.01),
-            ..RansacConfig::default()
+        let config = {
+            let mut c = RansacConfig::default();
+            c.seed = seed;
+            c.threshold = Threshold::Relative(0.01);
+            c
         };
         let fast = ransac_similarity(&corr, &config).unwrap();
         let exact = ransac(

@@ -43,6 +43,7 @@ mod cpu;
 mod error;
 mod rendering;
 mod soft;
+#[cfg(any(test, feature = "test-utils"))]
 pub mod testmesh;
 mod views;
 #[cfg(feature = "wgpu")]

@@ -23,6 +23,7 @@ type BandOut = (Vec<f64>, Vec<u32>, Vec<(u32, f64)>);
 
 /// Parameters of the soft silhouette.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct SoftSilhouetteParams {
     /// Sharpness `σ` in squared pixels: the edge blurs over about `√σ` pixels.
     pub sigma: f64,
@@ -30,6 +31,17 @@ pub struct SoftSilhouetteParams {
     pub k_nearest: usize,
     /// Contributions `D` below this are dropped (sets the influence radius).
     pub epsilon: f64,
+}
+
+impl SoftSilhouetteParams {
+    /// Settings from their three values.
+    pub const fn new(sigma: f64, k_nearest: usize, epsilon: f64) -> Self {
+        Self {
+            sigma,
+            k_nearest,
+            epsilon,
+        }
+    }
 }
 
 impl Default for SoftSilhouetteParams {

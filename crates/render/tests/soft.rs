@@ -75,11 +75,7 @@ fn loss(
 fn gradient_matches_finite_differences() {
     // k_nearest above the face count and a tiny epsilon: no selection
     // changes under the perturbation, so the loss is smooth.
-    let params = SoftSilhouetteParams {
-        sigma: 2.0,
-        k_nearest: 64,
-        epsilon: 1e-12,
-    };
+    let params = SoftSilhouetteParams::new(2.0, 64, 1e-12);
     let mut worst: f64 = 0.0;
     for seed in 0..8 {
         let (verts, tris, w, size) = random_case(seed);
@@ -113,11 +109,7 @@ fn gradient_matches_finite_differences() {
 
 #[test]
 fn soft_iou_gradient_matches_finite_differences() {
-    let params = SoftSilhouetteParams {
-        sigma: 1.0,
-        k_nearest: 64,
-        epsilon: 1e-12,
-    };
+    let params = SoftSilhouetteParams::new(1.0, 64, 1e-12);
     let (verts, tris, _, size) = random_case(99);
     let target: Vec<bool> = (0..size * size)
         .map(|i| (i % size) > 12 && (i / size) > 10 && (i / size) < 24)
@@ -161,16 +153,11 @@ fn sharp_soft_silhouette_approaches_the_hard_mask() {
         .render(&mesh, &pose, &k)
         .unwrap()
         .mask;
-    let soft = SoftSilhouette::new(
-        &project(&mesh, &pose, &k),
-        &mesh.triangles,
-        64,
-        64,
-        SoftSilhouetteParams {
-            sigma: 0.05,
-            ..Default::default()
-        },
-    )
+    let soft = SoftSilhouette::new(&project(&mesh, &pose, &k), &mesh.triangles, 64, 64, {
+        let mut p = SoftSilhouetteParams::default();
+        p.sigma = 0.05;
+        p
+    })
     .unwrap();
     let agree = hard
         .as_slice()
@@ -196,7 +183,7 @@ fn bad_inputs() {
             &[[0, 1, 2]],
             4,
             4,
-            SoftSilhouetteParams { sigma: 0.0, ..p }
+            SoftSilhouetteParams::new(0.0, p.k_nearest, p.epsilon)
         )
         .is_err()
     );

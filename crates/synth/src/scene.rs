@@ -14,6 +14,7 @@ use crate::shapes::{instance, instance_parts, table};
 
 /// Settings of the generator. The defaults are the benchmark's.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct SceneConfig {
     /// Fewest and most objects per scene.
     pub objects: (usize, usize),
@@ -62,6 +63,7 @@ impl Default for SceneConfig {
 
 /// One annotated object of a scene.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct SceneObject {
     /// Stable identifier: `s<seed>_<index>`.
     pub id: String,
@@ -88,6 +90,7 @@ pub const HANDLE_VISIBLE_PX: usize = 30;
 
 /// A generated RGB-D frame with its ground truth.
 #[derive(Debug, Clone)]
+#[non_exhaustive]
 pub struct Scene {
     /// The seed that reproduces it.
     pub seed: u64,

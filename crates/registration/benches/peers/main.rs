@@ -45,11 +45,12 @@ fn main() {
                 )
                 .unwrap();
             }
-            let config = RansacConfig {
-                threshold: Threshold::Absolute(threshold),
-                confidence: 1.0, // exactly max_iters hypotheses, like the peers
-                seed,
-                ..RansacConfig::default()
+            let config = {
+                let mut c = RansacConfig::default();
+                c.threshold = Threshold::Absolute(threshold);
+                c.confidence = 1.0; // exactly max_iters hypotheses, like the peers
+                c.seed = seed;
+                c
             };
             // Median of 15 timed runs.
             let mut times = Vec::new();
