@@ -66,16 +66,11 @@ fn run() -> Result<bool, Box<dyn std::error::Error>> {
         // The box centre must lie within the box's own size of the observed
         // surface (its median depth; in front of it for a bowl seen from
         // above, behind it for a can).
-        let mut depths: Vec<f64> = frame
-            .depth()
-            .as_slice()
-            .iter()
-            .zip(mask.as_slice())
-            .filter(|(d, m)| **m && **d > 0.0)
-            .map(|(d, _)| f64::from(*d))
-            .collect();
-        depths.sort_by(f64::total_cmp);
-        let median = depths.get(depths.len() / 2).copied().unwrap_or(f64::NAN);
+        let mut depths = frame.masked_depths(&mask)?;
+        depths.sort_by(f32::total_cmp);
+        let median = depths
+            .get(depths.len() / 2)
+            .map_or(f64::NAN, |d| f64::from(*d));
         let size = e.extents * e.pose.scale;
         let z = e.pose.translation.z;
         let good = (z - median).abs() < size.max() && size.max() > 0.02 && size.max() < 1.0;

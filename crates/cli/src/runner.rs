@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use universal6d_core::io::{load_depth, load_instance_ids, load_rgb, save_rgb};
-use universal6d_core::{Category, DepthImage, Intrinsics, Mask, Mesh, RgbdFrame};
+use universal6d_core::{Category, Intrinsics, Mask, Mesh, RgbdFrame};
 use universal6d_eval::{
     AccuracyTable, IouMode, NocsDataset, ObjectPose, ObjectResult, Perturbation,
     parse_perturbations, trivial_baseline,
@@ -72,15 +72,7 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
     let (w, h) = color.size();
     let k = parse_intrinsics(&a.intrinsics, w, h)?;
     let frame = RgbdFrame::new(color, depth, k)?;
-    frame.check_mask(&mask)?;
-    let under: Vec<f32> = frame
-        .depth()
-        .as_slice()
-        .iter()
-        .zip(mask.as_slice())
-        .filter(|(d, m)| **m && DepthImage::is_valid_depth(**d))
-        .map(|(d, _)| *d)
-        .collect();
+    let under = frame.masked_depths(&mask)?;
     if !under.iter().any(|d| f64::from(*d) <= m.max_depth_m) {
         let beyond = if under.is_empty() {
             String::new()

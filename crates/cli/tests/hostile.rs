@@ -62,28 +62,43 @@ fn cube_obj(dir: &Path) -> PathBuf {
     p
 }
 
-/// `estimate` on the given files with `extra` arguments.
-fn estimate(files: &[PathBuf; 3], reference: &Path, output: &Path, extra: &[&str]) -> Output {
-    cli()
-        .arg("estimate")
+/// The `estimate` command on the given files with `extra` arguments: the
+/// coarse stage, with the descriptor and intrinsics `60,60,32,24` unless
+/// `extra` names others.
+fn estimate_command(
+    files: &[PathBuf; 3],
+    reference: &Path,
+    output: &Path,
+    extra: &[&str],
+) -> Command {
+    let mut c = cli();
+    c.arg("estimate")
         .arg("--color")
         .arg(&files[0])
         .arg("--depth")
         .arg(&files[1])
         .arg("--mask")
         .arg(&files[2])
-        .args([
-            "--intrinsics",
-            "60,60,32,24",
-            "--features",
-            "descriptor",
-            "--no-refine",
-        ])
+        .arg("--no-refine")
         .arg("--reference")
         .arg(reference)
         .arg("--output")
         .arg(output)
-        .args(extra)
+        .args(extra);
+    for (flag, default) in [
+        ("--intrinsics", "60,60,32,24"),
+        ("--features", "descriptor"),
+    ] {
+        if !extra.contains(&flag) {
+            c.args([flag, default]);
+        }
+    }
+    c
+}
+
+/// [`estimate_command`], run.
+fn estimate(files: &[PathBuf; 3], reference: &Path, output: &Path, extra: &[&str]) -> Output {
+    estimate_command(files, reference, output, extra)
         .output()
         .unwrap()
 }
@@ -179,21 +194,7 @@ fn misleading_messages_now_say_what_is_wrong() {
     let o = estimate(&files, &cube, &out, &["--depth-scale", "0"]);
     assert_one_line_error(&o, &["--depth-scale 0", "metres per depth unit"]);
     assert!(!stderr(&o).contains("pixel format"));
-    let o = cli()
-        .arg("estimate")
-        .arg("--color")
-        .arg(&files[0])
-        .arg("--depth")
-        .arg(&files[1])
-        .arg("--mask")
-        .arg(&files[2])
-        .args(["--intrinsics", "1e9,1e9,32,24", "--features", "descriptor"])
-        .arg("--reference")
-        .arg(&cube)
-        .arg("--output")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = estimate(&files, &cube, &out, &["--intrinsics", "1e9,1e9,32,24"]);
     assert_one_line_error(&o, &["fx", "10^7"]);
     assert!(!stderr(&o).contains("finite positive"), "{}", stderr(&o));
     // A folder as the reference.
@@ -244,20 +245,8 @@ fn suspicious_inputs_give_warnings_in_the_json_and_on_stderr() {
     // The mask covers the whole frame, so it also touches the border.
     let files = frame_files(&dir, 800, |_, _| 1);
     let out = dir.join("o.json");
-    let o = cli()
+    let o = estimate_command(&files, &tri, &out, &["--features", "auto"])
         .env("UNIVERSAL6D_HOME", dir.join("empty-cache"))
-        .arg("estimate")
-        .arg("--color")
-        .arg(&files[0])
-        .arg("--depth")
-        .arg(&files[1])
-        .arg("--mask")
-        .arg(&files[2])
-        .args(["--intrinsics", "60,60,32,24", "--no-refine"])
-        .arg("--reference")
-        .arg(&tri)
-        .arg("--output")
-        .arg(&out)
         .output()
         .unwrap();
     let err = stderr(&o);

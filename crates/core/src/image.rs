@@ -348,6 +348,22 @@ impl RgbdFrame {
         self.color.check_same_size(mask, "mask vs frame")
     }
 
+    /// The valid depths (metres) under `mask`, in pixel order.
+    ///
+    /// # Errors
+    /// [`CoreError::SizeMismatch`] when the mask does not match the frame.
+    pub fn masked_depths(&self, mask: &Mask) -> Result<Vec<f32>> {
+        self.check_mask(mask)?;
+        Ok(self
+            .depth
+            .as_slice()
+            .iter()
+            .zip(mask.as_slice())
+            .filter(|(d, m)| **m && DepthImage::is_valid_depth(**d))
+            .map(|(d, _)| *d)
+            .collect())
+    }
+
     /// Camera-frame points of the valid-depth pixels under `mask`.
     ///
     /// # Errors

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use nalgebra::{Point3, Rotation3, Unit, Vector3};
 use rayon::prelude::*;
-use universal6d_core::{Category, DepthImage, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
+use universal6d_core::{Category, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
 use universal6d_correspond::{CorrespondError, PairConfig, correspond_pair};
 use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap, fuse};
 use universal6d_refine::{RefineTarget, icp_refine};
@@ -222,14 +222,7 @@ pub fn input_warnings(frame: &RgbdFrame, mask: &Mask) -> Vec<Warning> {
     if share > 0.5 {
         w.push(Warning::MaskCoversFrame { share });
     }
-    let mut depths: Vec<f32> = frame
-        .depth()
-        .as_slice()
-        .iter()
-        .zip(mask.as_slice())
-        .filter(|(d, m)| **m && DepthImage::is_valid_depth(**d))
-        .map(|(d, _)| *d)
-        .collect();
+    let mut depths = frame.masked_depths(mask).unwrap_or_default();
     let valid_share = depths.len() as f64 / n.max(1) as f64;
     if valid_share < 0.3 {
         w.push(Warning::LittleDepth { valid_share });

@@ -8,9 +8,24 @@ use std::sync::Arc;
 
 use universal6d_pipeline::{
     DenseDescriptor, Estimator, EstimatorConfig, FeatureExtractor, FeatureMap, Features2dError,
-    HypothesisConfig, MIN_MASK_PX, Mask, PipelineError, RgbImage, RgbdFrame, Sim3, Warning,
+    HypothesisConfig, MIN_MASK_PX, Mask, PipelineError, ReferenceModel, RgbImage, RgbdFrame, Sim3,
+    Warning,
 };
 use universal6d_synth::{SceneConfig, generate, reference_instance};
+
+/// Scene 3, the coarse estimator and the reference of its first object.
+fn first_object() -> (universal6d_synth::Scene, Estimator, ReferenceModel) {
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let est = coarse();
+    let o = &scene.objects[0];
+    let reference = est
+        .reference(
+            reference_instance(&o.category, 0).unwrap(),
+            o.category.clone(),
+        )
+        .unwrap();
+    (scene, est, reference)
+}
 
 fn coarse() -> Estimator {
     let config = {
@@ -73,15 +88,8 @@ fn a_reference_from_another_estimator_is_refused() {
 
 #[test]
 fn a_few_pixel_mask_is_an_error_that_says_so() {
-    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let (scene, est, reference) = first_object();
     let o = &scene.objects[0];
-    let est = coarse();
-    let reference = est
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
     let (w, h) = scene.frame.color().size();
     let (u0, v0, _, _) = o.mask.bounding_box().unwrap();
     let mut few = Mask::filled(w, h, false);
@@ -104,15 +112,8 @@ fn a_few_pixel_mask_is_an_error_that_says_so() {
 
 #[test]
 fn invalid_depth_markers_are_missing_depth_with_a_warning() {
-    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let (scene, est, reference) = first_object();
     let o = &scene.objects[0];
-    let est = coarse();
-    let reference = est
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
     let clean = est.estimate(&scene.frame, &o.mask, &reference).unwrap();
     // Every 4th mask pixel reads 65.535 m: the sensor's "no depth" marker.
     let mut depth = scene.frame.depth().clone();
