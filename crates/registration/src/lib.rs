@@ -47,7 +47,8 @@
 //! for c in corr.iter_mut().take(20) {
 //!     c.dst.x += 0.5; // gross outliers
 //! }
-//! let config = RansacConfig { threshold: Threshold::Relative(0.02), ..RansacConfig::default() };
+//! let mut config = RansacConfig::default();
+//! config.threshold = Threshold::Relative(0.02);
 //! let result = ransac_similarity(&corr, &config)?;
 //! let est = result.model.expect("a model");
 //! assert!(est.rotation_angle_deg(&truth) < 1e-6);

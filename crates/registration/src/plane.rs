@@ -92,7 +92,8 @@ impl Estimator for PlaneEstimator {
 ///     .map(|i| Point3::new(f64::from(i % 10), 2.0, f64::from(i / 10)))
 ///     .collect();
 /// pts.push(Point3::new(0.0, 9.0, 0.0)); // an outlier
-/// let cfg = RansacConfig { threshold: Threshold::Absolute(0.01), ..RansacConfig::default() };
+/// let mut cfg = RansacConfig::default();
+/// cfg.threshold = Threshold::Absolute(0.01);
 /// let r = fit_plane(&pts, &cfg).unwrap();
 /// let plane = r.model.unwrap();
 /// assert!(plane.normal.y.abs() > 0.999 && r.inliers.len() == 100);
