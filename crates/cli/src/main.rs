@@ -114,12 +114,41 @@ pub struct MethodArgs {
     /// invalid depth with their largest value: 65535 mm = 65.5 m).
     #[arg(long, default_value_t = 10.0)]
     pub max_depth_m: f64,
-    /// Skip the refinement (paper 3.3): the coarse estimate only.
+    /// Skip the refinement (paper 3.3): the coarse estimate only (the same
+    /// as `--refiner none`).
     #[arg(long)]
     pub no_refine: bool,
+    /// The coarse stage's similarity solver.
+    #[arg(long, value_enum, default_value_t = SolverChoice::Ransac)]
+    pub solver: SolverChoice,
+    /// The refinement after the coarse stage.
+    #[arg(long, value_enum, default_value_t = RefinerChoice::Adam)]
+    pub refiner: RefinerChoice,
     /// 3D features of the refinement's alignment loss L_g.
     #[arg(long, value_enum, default_value_t = Align::Fpfh)]
     pub align: Align,
+}
+
+/// The coarse stage's similarity solver (`universal6d_registration::Solver`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SolverChoice {
+    /// RANSAC + Umeyama (the paper's; the default).
+    Ransac,
+    /// Graduated non-convexity with a truncated least-squares cost (Yang et al. 2020), standalone.
+    Gnc,
+    /// GNC-TLS warm-started from the RANSAC pose.
+    GncWarm,
+}
+
+/// The refinement (`universal6d_refine::PoseRefiner`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RefinerChoice {
+    /// Adam on pose, per-axis scale and deformation (paper 3.3; the default).
+    Adam,
+    /// Scaled ICP (pose and uniform scale, 20 rounds).
+    Icp,
+    /// None: the coarse estimate.
+    None,
 }
 
 /// Where the alignment loss' 3D features come from.

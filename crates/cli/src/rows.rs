@@ -11,11 +11,12 @@ use universal6d_eval::{IouMode, ObjectPose, ObjectResult};
 use universal6d_features2d::FeatureExtractor;
 use universal6d_features3d::Fpfh;
 use universal6d_pipeline::{
-    AlignSource, Backend, Estimator, EstimatorConfig, HypothesisConfig, PoseEstimate, Provision,
-    ReferenceModel, RefinementSetup, Timings, UprightConfig, choose_backend,
+    AlignSource, Backend, Estimator, EstimatorConfig, Gnc, HypothesisConfig, PoseEstimate,
+    PoseRefiner, Provision, RansacUmeyama, ReferenceModel, RefinementSetup, Refiner, ScaledIcp,
+    Timings, UprightConfig, choose_backend,
 };
 
-use crate::{Align, CliError, Features, MethodArgs, TableArgs};
+use crate::{Align, CliError, Features, MethodArgs, RefinerChoice, SolverChoice, TableArgs};
 
 /// The 2D feature backend and its label: DINOv2, provisioned on first use
 /// (progress on stderr), unless `--features descriptor`; the descriptor only
@@ -70,7 +71,7 @@ pub(crate) fn estimator(
     ex: &Arc<dyn FeatureExtractor>,
     m: &MethodArgs,
     c: Coarse,
-    refine: Option<RefinementSetup>,
+    refine: Option<Refinement>,
 ) -> Result<Estimator, CliError> {
     let mut config = EstimatorConfig::default();
     config.iterations = c.iterations;
@@ -78,11 +79,54 @@ pub(crate) fn estimator(
     config.upright = c.upright;
     config.ransac.seed = m.ransac_seed;
     config.max_depth_m = m.max_depth_m;
+    let ransac = config.ransac;
     let mut b = Estimator::builder().extractor(ex.clone()).config(config);
+    match m.solver {
+        SolverChoice::Ransac => {}
+        SolverChoice::Gnc => {
+            let mut g = Gnc::default();
+            g.threshold = ransac.threshold;
+            b = b.solver(Arc::new(g));
+        }
+        SolverChoice::GncWarm => {
+            let mut g = Gnc::warm_started(Arc::new(RansacUmeyama::new(ransac)));
+            g.threshold = ransac.threshold;
+            b = b.solver(Arc::new(g));
+        }
+    }
     if let Some(r) = refine {
-        b = b.refinement(r);
+        b = b.refinement(r.setup).refiner(r.refiner);
     }
     Ok(b.build()?)
+}
+
+/// A refinement step: how the target is prepared and which refiner runs.
+#[derive(Clone)]
+pub(crate) struct Refinement {
+    pub(crate) setup: RefinementSetup,
+    pub(crate) refiner: Arc<dyn PoseRefiner>,
+}
+
+impl Refinement {
+    /// The Adam refinement of 3.3 with `setup`.
+    fn adam(setup: RefinementSetup) -> Result<Self, CliError> {
+        Ok(Self {
+            refiner: Arc::new(Refiner::new(setup.config)?),
+            setup,
+        })
+    }
+
+    /// The scaled-ICP baseline (20 rounds; no alignment features, every
+    /// target point used).
+    fn icp() -> Self {
+        let mut setup = RefinementSetup::default();
+        setup.align = AlignSource::None;
+        setup.occlusion_aware = false;
+        Self {
+            setup,
+            refiner: Arc::new(ScaledIcp::default()),
+        }
+    }
 }
 
 /// A reference mesh, checked to have an extent (the estimator normalises it
@@ -96,14 +140,6 @@ pub(crate) fn load_reference(path: &Path) -> Result<Mesh, CliError> {
         )));
     }
     Ok(mesh)
-}
-
-/// What a row adds on top of the main coarse estimate.
-pub(crate) enum Post {
-    /// The refinement (paper 3.3) with these settings.
-    Refine(Box<RefinementSetup>),
-    /// The classical scaled-ICP baseline (20 iterations).
-    Icp,
 }
 
 /// One configuration of the method and what it produced. A coarse row owns
@@ -129,7 +165,7 @@ pub(crate) struct Tally {
 /// A coarse configuration, or a step on top of the main coarse estimate.
 pub(crate) enum Kind {
     Coarse(Box<Estimator>),
-    Post(Post),
+    Post(Box<Refinement>),
 }
 
 impl Row {
@@ -188,10 +224,8 @@ impl Row {
         };
         let (estimator, model) = main.model(category)?;
         let coarse = coarse.ok_or_else(|| CliError("the coarse estimate failed".into()))?;
-        match post {
-            Post::Refine(setup) => Ok(estimator.refine(frame, mask, model, coarse, setup)?),
-            Post::Icp => Ok(estimator.refine_icp(frame, mask, model, coarse, 20)?),
-        }
+        let Refinement { setup, refiner } = post.as_ref();
+        Ok(estimator.refine_with(frame, mask, model, coarse, setup, refiner.as_ref())?)
     }
 
     /// Records one estimate under perturbation `p` (a failure counts as a
@@ -232,20 +266,25 @@ impl Row {
     }
 }
 
-/// The refinement settings of the command line.
-pub(crate) fn refinement(m: &MethodArgs) -> Option<RefinementSetup> {
+/// The refinement of the command line (`--refiner`, `--align`; none with
+/// `--no-refine` or `--refiner none`).
+pub(crate) fn refinement(m: &MethodArgs) -> Result<Option<Refinement>, CliError> {
     if m.no_refine {
-        return None;
+        return Ok(None);
     }
-    Some({
-        let mut c = RefinementSetup::default();
-        c.align = match m.align {
-            Align::Fpfh => AlignSource::Fpfh(Fpfh::default()),
-            Align::Lifted2d => AlignSource::Lifted2d,
-            Align::None => AlignSource::None,
-        };
-        c
-    })
+    match m.refiner {
+        RefinerChoice::None => Ok(None),
+        RefinerChoice::Icp => Ok(Some(Refinement::icp())),
+        RefinerChoice::Adam => {
+            let mut setup = RefinementSetup::default();
+            setup.align = match m.align {
+                Align::Fpfh => AlignSource::Fpfh(Fpfh::default()),
+                Align::Lifted2d => AlignSource::Lifted2d,
+                Align::None => AlignSource::None,
+            };
+            Refinement::adam(setup).map(Some)
+        }
+    }
 }
 
 /// The rows: the main coarse configuration first, then (with `ablation`)
@@ -280,12 +319,17 @@ pub(crate) fn rows(
             )
         };
         format!(
-            "{label}, {} it.{hyp}{}",
+            "{label}, {} it.{hyp}{}{}",
             c.iterations,
             if c.upright.enabled {
                 ", upright roll"
             } else {
                 ""
+            },
+            match m.solver {
+                SolverChoice::Ransac => "",
+                SolverChoice::Gnc => ", GNC-TLS",
+                SolverChoice::GncWarm => ", GNC-TLS from RANSAC",
             }
         )
     };
@@ -356,44 +400,44 @@ pub(crate) fn rows(
         })
         .collect::<Result<Vec<_>, CliError>>()?;
     let base = name(&main);
-    let mut post: Vec<(String, Post)> = Vec::new();
+    let mut post: Vec<(String, Refinement)> = Vec::new();
     if table.ablation || table.refine_ablation {
-        post.push((format!("{base} + scaled ICP"), Post::Icp));
+        post.push((format!("{base} + scaled ICP"), Refinement::icp()));
         let full = RefinementSetup::default();
         let mut no_align = full.clone();
         no_align.align = AlignSource::None;
         post.push((
             format!("{base} + refinement w/o L_g"),
-            Post::Refine(Box::new(no_align)),
+            Refinement::adam(no_align)?,
         ));
         let mut no_deform = full.clone();
         no_deform.config.deform = false;
         post.push((
             format!("{base} + refinement w/o deformation"),
-            Post::Refine(Box::new(no_deform)),
+            Refinement::adam(no_deform)?,
         ));
         let mut lifted = full.clone();
         lifted.align = AlignSource::Lifted2d;
         post.push((
             format!("{base} + refinement, L_g on lifted 2D features"),
-            Post::Refine(Box::new(lifted)),
+            Refinement::adam(lifted)?,
         ));
     }
     let mut main_row = 0;
-    if let Some(setup) = refinement(m) {
-        let what = match setup.align {
-            AlignSource::Lifted2d => "L_g on lifted 2D features",
-            AlignSource::None => "w/o L_g",
-            _ => "L_g on FPFH",
+    if let Some(r) = refinement(m)? {
+        let what = match (r.refiner.name(), &r.setup.align) {
+            ("icp", _) => "scaled ICP".to_string(),
+            (name, AlignSource::Lifted2d) => {
+                format!("refinement ({name}, L_g on lifted 2D features)")
+            }
+            (name, AlignSource::None) => format!("refinement ({name}, w/o L_g)"),
+            (name, _) => format!("refinement ({name}, L_g on FPFH)"),
         };
-        post.push((
-            format!("{base} + refinement ({what}), full"),
-            Post::Refine(Box::new(setup)),
-        ));
+        post.push((format!("{base} + {what}, full"), r));
         main_row = rows.len() + post.len() - 1;
     }
     for (label, p) in post {
-        rows.push(Row::new(label, Kind::Post(p)));
+        rows.push(Row::new(label, Kind::Post(Box::new(p))));
     }
     Ok((rows, main_row))
 }

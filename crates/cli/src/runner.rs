@@ -13,7 +13,7 @@ use universal6d_pipeline::PoseEstimate;
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
 use crate::records::{EstimateRecord, GtRecord, check_writable, file_stem, write_json};
-use crate::{CliError, MethodArgs, TableArgs, overlay};
+use crate::{CliError, MethodArgs, RefinerChoice, TableArgs, overlay};
 
 use crate::report::{Progress, peak_rss_mb, per_object_lines, perturbation_summary, summary};
 use crate::rows::{Coarse, Row, backend, estimator, load_reference, refinement, rows};
@@ -94,7 +94,7 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
         .unwrap_or(Category::Other(a.category.clone()));
     let (ex, label) = backend(m)?;
     step(&format!("features: {label}"));
-    let est = estimator(&ex, m, Coarse::of(m), refinement(m))?;
+    let est = estimator(&ex, m, Coarse::of(m), refinement(m)?)?;
     let mesh = load_reference(&a.reference)?;
     step(&format!(
         "reference {}: {} vertices, {} triangles; rendering and extracting its views",
@@ -108,7 +108,11 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
     step(&format!(
         "estimating ({} mask pixels; coarse stage{})",
         mask.count(),
-        if m.no_refine { "" } else { ", then refinement" }
+        if m.no_refine || m.refiner == RefinerChoice::None {
+            ""
+        } else {
+            ", then refinement"
+        }
     ));
     let e = est.estimate(&frame, &mask, &reference)?;
     for w in &e.warnings {
@@ -369,7 +373,7 @@ pub fn bench_synthetic(
 /// `universal6d demo`.
 pub fn demo(seed: u64, m: &MethodArgs, output: &Path) -> Result<(), CliError> {
     let (ex, label) = backend(m)?;
-    let est = estimator(&ex, m, Coarse::of(m), refinement(m))?;
+    let est = estimator(&ex, m, Coarse::of(m), refinement(m)?)?;
     let scene = generate(seed, &SceneConfig::default())?;
     println!(
         "demo: generated scene {seed} ({} objects, camera elevation {:.0} deg, roll {:.0} deg), features: {label}",

@@ -249,3 +249,33 @@ fn bad_input_is_one_line_and_exit_code_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent"));
 }
+
+#[test]
+fn solver_and_refiner_flags_pick_the_rows() {
+    let o = cli()
+        .args([
+            "bench",
+            "synthetic",
+            "--seed",
+            "5",
+            "--scenes",
+            "1",
+            "--features",
+            "descriptor",
+            "--solver",
+            "gnc",
+            "--refiner",
+            "icp",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("GNC-TLS + scaled ICP, full"), "{out}");
+    let o = cli()
+        .args(["bench", "synthetic", "--scenes", "1", "--solver", "lmeds"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("ransac, gnc, gnc-warm"));
+}

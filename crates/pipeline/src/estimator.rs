@@ -8,9 +8,11 @@ use rayon::prelude::*;
 use universal6d_core::{Category, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
 use universal6d_correspond::{CorrespondError, PairConfig, correspond_pair};
 use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap, fuse};
-use universal6d_refine::{RefineTarget, icp_refine};
+use universal6d_refine::{PoseRefiner, RefineTarget, icp_refine};
 use universal6d_registration::support_plane;
-use universal6d_registration::{Correspondence, RansacConfig, ransac_similarity};
+use universal6d_registration::{
+    Correspondence, RansacConfig, RansacUmeyama, RegistrationError, Solver,
+};
 use universal6d_render::{
     CpuRasterizer, Renderer, Rendering, ViewPlan, canonical_views, crop_intrinsics,
 };
@@ -351,6 +353,8 @@ pub struct EstimatorBuilder {
     renderer: Option<Arc<dyn Renderer>>,
     config: EstimatorConfig,
     refinement: Option<RefinementSetup>,
+    solver: Option<Arc<dyn Solver>>,
+    refiner: Option<Arc<dyn PoseRefiner>>,
 }
 
 impl std::fmt::Debug for EstimatorBuilder {
@@ -397,6 +401,20 @@ impl EstimatorBuilder {
     /// Adds a feature backend with a fusion weight (the paper's `alpha`).
     pub fn weighted_extractor(mut self, extractor: Arc<dyn FeatureExtractor>, weight: f32) -> Self {
         self.extractors.push((extractor, weight));
+        self
+    }
+
+    /// Replaces the coarse stage's similarity solver (default: RANSAC +
+    /// Umeyama with [`EstimatorConfig::ransac`]).
+    pub fn solver(mut self, solver: Arc<dyn Solver>) -> Self {
+        self.solver = Some(solver);
+        self
+    }
+
+    /// Replaces the refiner that [`EstimatorBuilder::refinement`] runs
+    /// (default: the Adam refinement of 3.3 with the setup's settings).
+    pub fn refiner(mut self, refiner: Arc<dyn PoseRefiner>) -> Self {
+        self.refiner = Some(refiner);
         self
     }
 
@@ -456,6 +474,8 @@ impl EstimatorBuilder {
                 .unwrap_or_else(|| Arc::new(CpuRasterizer::default())),
             config: self.config,
             refinement: self.refinement,
+            solver: self.solver,
+            refiner: self.refiner,
         })
     }
 }
@@ -466,6 +486,8 @@ pub struct Estimator {
     pub(crate) renderer: Arc<dyn Renderer>,
     pub(crate) config: EstimatorConfig,
     refinement: Option<RefinementSetup>,
+    solver: Option<Arc<dyn Solver>>,
+    pub(crate) refiner: Option<Arc<dyn PoseRefiner>>,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -641,6 +663,8 @@ impl Estimator {
             renderer: Arc::new(CpuRasterizer::default()),
             config: EstimatorConfig::default(),
             refinement: None,
+            solver: None,
+            refiner: None,
         }
     }
 
@@ -657,6 +681,13 @@ impl Estimator {
     /// The settings.
     pub fn config(&self) -> &EstimatorConfig {
         &self.config
+    }
+
+    /// The coarse stage's solver, e.g. `ransac`.
+    pub fn solver_name(&self) -> String {
+        self.solver
+            .as_ref()
+            .map_or_else(|| "ransac".to_string(), |s| s.name().to_string())
     }
 
     /// The feature backends' names, `+`-joined.
@@ -767,8 +798,18 @@ impl Estimator {
         };
         let corr: Vec<Correspondence> = lifted.into_iter().map(Correspondence::from).collect();
         let t = Instant::now();
-        let r = ransac_similarity(&corr, &self.config.ransac)?;
+        let default = RansacUmeyama::new(self.config.ransac);
+        let solver: &dyn Solver = self.solver.as_deref().unwrap_or(&default);
+        let r = solver.solve(&corr);
         timings.ransac_ms += ms(t);
+        let r = match r {
+            Ok(r) => r,
+            // Too few or degenerate matches give no pose for this view.
+            Err(RegistrationError::TooFewPoints { .. } | RegistrationError::Degenerate(_)) => {
+                return Ok(None);
+            }
+            Err(e) => return Err(e.into()),
+        };
         Ok(r.model.map(|pose| ViewPose {
             pose,
             confidence: m.confidence,

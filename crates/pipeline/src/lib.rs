@@ -15,7 +15,7 @@
 //! 2. for each reference view (front, back, two sides, precomputed once in a
 //!    [`ReferenceModel`]): joint PCA of the pair, cyclical-distance matches
 //!    (eq. 3), lifting (target by depth, reference by object coordinates),
-//!    RANSAC + Umeyama (eq. 4);
+//!    RANSAC + Umeyama (eq. 4; any [`Solver`] through [`EstimatorBuilder::solver`]);
 //! 3. re-render the reference at that pose in the target crop's framing and
 //!    repeat (the paper's 2 iterations; the re-rendered views of all four
 //!    are extracted in one batch). The paper does not say what to do when an
@@ -35,7 +35,8 @@
 //!    the paper.
 //!
 //! 5. optionally the refinement of 3.3 ([`EstimatorBuilder::refinement`],
-//!    [`Estimator::refine`]): Adam on pose, per-axis scale and deformation
+//!    [`Estimator::refine`]; any [`PoseRefiner`] through
+//!    [`EstimatorBuilder::refiner`]): Adam on pose, per-axis scale and deformation
 //!    (crate `universal6d-refine`), with 3D features for the alignment loss
 //!    from FPFH, a point network or the lifted 2D features ([`AlignSource`]).
 //!
@@ -91,7 +92,7 @@ pub use estimator::{
     reference_warnings, upright_roll,
 };
 pub use refinement::{AlignSource, RefinementDiagnostics, RefinementSetup};
-pub use universal6d_refine::{LossWeights, RefineConfig};
+pub use universal6d_refine::{LossWeights, PoseRefiner, RefineConfig, Refiner, ScaledIcp};
 
 // What an embedder needs, so that `universal6d-pipeline` is the one crate to add.
 pub use universal6d_core::{
@@ -104,12 +105,13 @@ pub use universal6d_features2d::{
 };
 #[cfg(feature = "onnx")]
 pub use universal6d_features2d::{OnnxVit, OnnxVitConfig};
-pub use universal6d_registration::RansacConfig;
+pub use universal6d_registration::{
+    Correspondence, Gnc, RansacConfig, RansacUmeyama, RegistrationError, Solution, Solver,
+    Threshold, check_input, umeyama,
+};
 #[cfg(feature = "wgpu")]
 pub use universal6d_render::WgpuRenderer;
 pub use universal6d_render::{CpuRasterizer, Renderer};
-
-use universal6d_registration::Threshold;
 
 /// Errors of the estimator, naming the stage that failed.
 #[derive(Debug, thiserror::Error)]

@@ -11,7 +11,9 @@ use universal6d_features3d::{
     Fpfh, PointFeatureExtractor, PointFeatures, PointIndex, estimate_normals, lift_2d,
     reduce_jointly,
 };
-use universal6d_refine::{AlignFeatures, LossTerms, RefineConfig, RefineTarget, Refiner};
+use universal6d_refine::{
+    AlignFeatures, LossTerms, PoseRefiner, RefineConfig, RefineTarget, Refiner,
+};
 use universal6d_render::crop_intrinsics;
 
 use crate::{Estimator, PipelineError, PoseEstimate, ReferenceModel};
@@ -170,8 +172,10 @@ impl Estimator {
     }
 
     /// Runs the refinement `setup` on a coarse estimate of the object under
-    /// `mask`: the returned estimate carries the refined pose, the extents
-    /// of the deformed reference and the refinement's diagnostics.
+    /// `mask` with the estimator's refiner ([`crate::EstimatorBuilder::refiner`];
+    /// by default the Adam refinement of 3.3 with `setup.config`): the
+    /// returned estimate carries the refined pose, the extents of the
+    /// deformed reference and the refinement's diagnostics.
     ///
     /// # Errors
     /// Refinement, feature and rendering errors.
@@ -183,6 +187,30 @@ impl Estimator {
         coarse: &PoseEstimate,
         setup: &RefinementSetup,
     ) -> Result<PoseEstimate, PipelineError> {
+        match &self.refiner {
+            Some(r) => self.refine_with(frame, mask, reference, coarse, setup, r.as_ref()),
+            None => {
+                let adam = Refiner::new(setup.config)?;
+                self.refine_with(frame, mask, reference, coarse, setup, &adam)
+            }
+        }
+    }
+
+    /// [`Estimator::refine`] with the given refiner: the target is prepared
+    /// by `setup` (mask crop, points, pixels that may hide the object,
+    /// alignment features), then `refiner` runs.
+    ///
+    /// # Errors
+    /// Refinement, feature and rendering errors.
+    pub fn refine_with(
+        &self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        reference: &ReferenceModel,
+        coarse: &PoseEstimate,
+        setup: &RefinementSetup,
+        refiner: &dyn PoseRefiner,
+    ) -> Result<PoseEstimate, PipelineError> {
         let start = Instant::now();
         let mut target = RefineTarget::from_frame(frame, mask, setup.mask_size, setup.max_points)?;
         if setup.occlusion_aware {
@@ -193,8 +221,7 @@ impl Estimator {
         }
         let (features, features_ms) =
             self.align_features(&setup.align, frame, mask, reference, coarse, &target)?;
-        let refiner = Refiner::new(setup.config)?;
-        let r = refiner.refine(&reference.mesh, &coarse.pose, &target, features.as_ref())?;
+        let r = refiner.refine_pose(&reference.mesh, &coarse.pose, &target, features.as_ref())?;
         let mut out = coarse.clone();
         out.pose = r.pose;
         out.extents = r.extents;
@@ -207,33 +234,6 @@ impl Estimator {
         let ms = start.elapsed().as_secs_f64() * 1e3;
         out.timings.features_ms += features_ms;
         out.timings.refine_ms += ms - features_ms;
-        out.timings.total_ms += ms;
-        Ok(out)
-    }
-
-    /// The classical scaled-ICP baseline on a coarse estimate (the paper's
-    /// Table 3 comparison): `iterations` rounds of nearest-point matching
-    /// and Umeyama between the reference's vertices and the target's depth
-    /// points, instead of the refinement of 3.3.
-    ///
-    /// # Errors
-    /// Refinement errors (no depth points under the mask).
-    pub fn refine_icp(
-        &self,
-        frame: &RgbdFrame,
-        mask: &Mask,
-        reference: &ReferenceModel,
-        coarse: &PoseEstimate,
-        iterations: usize,
-    ) -> Result<PoseEstimate, PipelineError> {
-        let start = Instant::now();
-        let target = RefineTarget::from_frame(frame, mask, 64, 500)?;
-        let pose =
-            universal6d_refine::icp_refine(&reference.mesh, &coarse.pose, &target, iterations)?;
-        let mut out = coarse.clone();
-        out.pose = pose;
-        let ms = start.elapsed().as_secs_f64() * 1e3;
-        out.timings.refine_ms += ms;
         out.timings.total_ms += ms;
         Ok(out)
     }

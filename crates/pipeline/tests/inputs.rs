@@ -191,3 +191,49 @@ fn the_reference_is_normalised_and_the_map_back_recorded() {
     assert!((q - expect).norm() < 1e-2, "{q} vs {expect} (mm)");
     assert!(r.warnings.is_empty());
 }
+
+#[test]
+fn the_solver_and_the_refiner_are_chosen_in_the_builder() {
+    use universal6d_pipeline::{Gnc, RansacUmeyama, RefinementSetup, ScaledIcp};
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[0];
+    let mut config = EstimatorConfig::default();
+    config.hypotheses = HypothesisConfig::OFF;
+    config.upright = universal6d_pipeline::UprightConfig::OFF;
+    let mut icp_setup = RefinementSetup::default();
+    icp_setup.align = universal6d_pipeline::AlignSource::None;
+    let build = |gnc: bool| {
+        let mut b = Estimator::builder()
+            .extractor(Arc::new(DenseDescriptor::default()))
+            .config(config)
+            .refinement(icp_setup.clone())
+            .refiner(Arc::new(ScaledIcp::new(5)));
+        if gnc {
+            b = b.solver(Arc::new(Gnc::warm_started(Arc::new(RansacUmeyama::new(
+                config.ransac,
+            )))));
+        }
+        b.build().unwrap()
+    };
+    let (ransac, gnc) = (build(false), build(true));
+    assert_eq!(ransac.solver_name(), "ransac");
+    assert_eq!(gnc.solver_name(), "gnc (warm)");
+    let reference = ransac
+        .reference(
+            reference_instance(&o.category, 0).unwrap(),
+            o.category.clone(),
+        )
+        .unwrap();
+    for est in [&ransac, &gnc] {
+        let e = est.estimate(&scene.frame, &o.mask, &reference).unwrap();
+        let r = e.refinement.unwrap();
+        // ICP: at most 5 rounds, no per-axis scale, its loss recorded.
+        assert!(r.steps <= 5, "{}", r.steps);
+        assert_eq!(r.axis_scale, nalgebra::Vector3::repeat(1.0));
+        assert!(
+            r.losses.len() >= 2 && r.losses.last() <= r.losses.first(),
+            "{:?}",
+            r.losses
+        );
+    }
+}

@@ -21,6 +21,17 @@ pub fn icp_refine(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<Sim3, RefineError> {
+    icp_trace(mesh, coarse, target, iterations).map(|(pose, _)| pose)
+}
+
+/// [`icp_refine`] with its loss: the trimmed mean nearest-point distance
+/// before each round and at the final pose.
+pub(crate) fn icp_trace(
+    mesh: &Mesh,
+    coarse: &Sim3,
+    target: &RefineTarget,
+    iterations: usize,
+) -> Result<(Sim3, Vec<f64>), RefineError> {
     if target.points.len() < 3 {
         return Err(RefineError::NoTarget(
             "ICP needs at least 3 target points".into(),
@@ -29,38 +40,12 @@ pub fn icp_refine(
     let index = PointIndex::new(&target.points);
     let rest: Vec<Point3<f64>> = mesh.positions.iter().map(|p| p.cast()).collect();
     let mut pose = *coarse;
+    let mut losses = Vec::with_capacity(iterations + 1);
     for _ in 0..iterations {
-        let posed: Vec<Point3<f64>> = rest.iter().map(|v| pose.apply(v)).collect();
-        let visible = visible_vertices(
-            &posed,
-            &mesh.triangles,
-            &target.intrinsics,
-            0.02 * pose.scale,
-        )?;
-        let mut pairs: Vec<(Point3<f64>, Point3<f64>, f64)> = Vec::new();
-        for ((v, p), vis) in rest.iter().zip(&posed).zip(&visible) {
-            let p = *p;
-            if !vis {
-                continue;
-            }
-            if let Some(&j) = index.nearest(&p, 1).first() {
-                pairs.push((*v, target.points[j], (target.points[j] - p).norm()));
-            }
-        }
-        if pairs.len() < 3 {
+        let Some((src, dst, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index)? else {
             break;
-        }
-        let mut d: Vec<f64> = pairs.iter().map(|x| x.2).collect();
-        d.sort_by(f64::total_cmp);
-        let cut = 2.5 * d[d.len() / 2].max(1e-6);
-        let (src, dst): (Vec<Point3<f64>>, Vec<Point3<f64>>) = pairs
-            .iter()
-            .filter(|x| x.2 <= cut)
-            .map(|x| (x.0, x.1))
-            .unzip();
-        if src.len() < 3 {
-            break;
-        }
+        };
+        losses.push(loss);
         // A degenerate refit (coincident pairs) ends the iterations at the
         // last good pose rather than failing the baseline.
         let Ok(next) = umeyama(&src, &dst, None) else {
@@ -73,5 +58,51 @@ pub fn icp_refine(
             break;
         }
     }
-    Ok(pose)
+    if let Some((_, _, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index)? {
+        losses.push(loss);
+    }
+    Ok((pose, losses))
+}
+
+/// The pairs of one ICP round at `pose`: visible posed vertices and their
+/// nearest target points, those farther than 2.5 times the median dropped;
+/// with the kept pairs' mean distance. `None` below 3 kept pairs.
+#[allow(clippy::type_complexity)]
+fn trimmed_pairs(
+    mesh: &Mesh,
+    rest: &[Point3<f64>],
+    pose: &Sim3,
+    target: &RefineTarget,
+    index: &PointIndex,
+) -> Result<Option<(Vec<Point3<f64>>, Vec<Point3<f64>>, f64)>, RefineError> {
+    let posed: Vec<Point3<f64>> = rest.iter().map(|v| pose.apply(v)).collect();
+    let visible = visible_vertices(
+        &posed,
+        &mesh.triangles,
+        &target.intrinsics,
+        0.02 * pose.scale,
+    )?;
+    let mut pairs: Vec<(Point3<f64>, Point3<f64>, f64)> = Vec::new();
+    for ((v, p), vis) in rest.iter().zip(&posed).zip(&visible) {
+        let p = *p;
+        if !vis {
+            continue;
+        }
+        if let Some(&j) = index.nearest(&p, 1).first() {
+            pairs.push((*v, target.points[j], (target.points[j] - p).norm()));
+        }
+    }
+    if pairs.len() < 3 {
+        return Ok(None);
+    }
+    let mut d: Vec<f64> = pairs.iter().map(|x| x.2).collect();
+    d.sort_by(f64::total_cmp);
+    let cut = 2.5 * d[d.len() / 2].max(1e-6);
+    let kept: Vec<&(Point3<f64>, Point3<f64>, f64)> = pairs.iter().filter(|x| x.2 <= cut).collect();
+    if kept.len() < 3 {
+        return Ok(None);
+    }
+    let loss = kept.iter().map(|x| x.2).sum::<f64>() / kept.len() as f64;
+    let (src, dst) = kept.iter().map(|x| (x.0, x.1)).unzip();
+    Ok(Some((src, dst, loss)))
 }

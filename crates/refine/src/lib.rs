@@ -33,16 +33,22 @@
 //! tangent gradient). [`Refiner::track`] is the tracking mode of the paper's
 //! "Limitations": refinement only, warm-started from the previous pose.
 //! [`icp_refine`] is the classical baseline the full refinement must beat.
+//!
+//! Both sit behind the [`PoseRefiner`] trait ([`Refiner`] and
+//! [`ScaledIcp`]), so that the pipeline's builder takes either, or a
+//! user's own.
 
 mod adam;
 mod icp;
 mod losses;
 mod mesh_reg;
+mod pose_refiner;
 mod problem;
 
 pub use icp::icp_refine;
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;
+pub use pose_refiner::{PoseRefiner, ScaledIcp};
 pub use problem::{AlignFeatures, LossTerms, RefineTarget, visible_vertices};
 /// The optimisation problem itself, for the finite-difference gradient
 /// checks (feature `test-utils`); not part of the API.

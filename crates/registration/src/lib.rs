@@ -24,6 +24,11 @@
 //!   seeded). Local optimisation on improvement, adaptive early stop at a
 //!   confidence, and a final weighted refit on all inliers.
 //!
+//! * [`Solver`] — the fit behind a trait, so that the estimator can take
+//!   any robust solver: [`RansacUmeyama`] (the default) and [`Gnc`],
+//!   graduated non-convexity with a truncated least-squares cost (Yang et
+//!   al. 2020), standalone or warm-started.
+//!
 //! The driver is sequential on purpose: a 3x3 SVD costs well under a
 //! microsecond, so 1,000 hypotheses on 500 correspondences take about a
 //! millisecond, and a sequential loop is bit-identical for a given seed on
@@ -61,6 +66,7 @@ mod error;
 mod estimator;
 mod plane;
 mod ransac;
+mod solver;
 pub mod synthetic;
 mod umeyama;
 
@@ -72,6 +78,7 @@ pub use ransac::{
     Consensus, Estimator, InlierCount, Msac, RansacConfig, RansacResult, Sampler, Threshold,
     UniformSampler, ransac, ransac_similarity,
 };
+pub use solver::{Gnc, RansacUmeyama, Solution, Solver, check_input};
 pub use umeyama::{Umeyama, umeyama};
 
 /// Result alias with [`RegistrationError`].
