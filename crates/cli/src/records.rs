@@ -29,6 +29,9 @@ pub struct TimingsRecord {
     pub ransac: f64,
     /// Hypothesis scoring.
     pub scoring: f64,
+    /// The refinement (paper 3.3), its feature extraction excluded (that is
+    /// in `features`); 0 for the coarse stage alone.
+    pub refine: f64,
     /// Whole estimate.
     pub total: f64,
 }
@@ -85,6 +88,7 @@ impl EstimateRecord {
                 correspond: t.correspond_ms,
                 ransac: t.ransac_ms,
                 scoring: t.scoring_ms,
+                refine: t.refine_ms,
                 total: t.total_ms,
             },
             warnings: e.warnings.iter().map(ToString::to_string).collect(),

@@ -120,6 +120,13 @@ fn estimate_writes_one_json() {
         assert!(e.get(key).is_some(), "missing {key}");
     }
     assert_eq!(e["category"], "mug");
+    // The refinement runs by default and has its own timing entry.
+    let t = &e["timings_ms"];
+    assert!(t["refine"].as_f64().unwrap() > 0.0, "{t}");
+    assert!(
+        t["total"].as_f64().unwrap()
+            >= t["refine"].as_f64().unwrap() + t["features"].as_f64().unwrap()
+    );
     // sRT's upper-left block is scale * rotation.
     let (s, r00, m00) = (
         e["scale"].as_f64().unwrap(),
