@@ -110,10 +110,10 @@ pub fn dinov2(
 ) -> Option<Box<dyn universal6d_features2d::FeatureExtractor>> {
     #[cfg(feature = "onnx")]
     {
-        let paths = models()?;
-        let mut config = universal6d_features2d::OnnxVitConfig::dinov2(block, size);
-        config.model = paths.prepared;
-        match universal6d_features2d::OnnxVit::new(config) {
+        models()?; // `OnnxVitConfig::dinov2` reads the same cache
+        match universal6d_features2d::OnnxVit::new(universal6d_features2d::OnnxVitConfig::dinov2(
+            block, size,
+        )) {
             Ok(v) => Some(Box::new(v)),
             Err(e) if std::env::var_os("CI").is_some() => panic!("CI needs DINOv2: {e}"),
             Err(e) => {

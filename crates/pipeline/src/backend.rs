@@ -66,12 +66,9 @@ pub fn dinov2(
     {
         use universal6d_features2d::models::{cache_dir, provision};
         use universal6d_features2d::{OnnxVit, OnnxVitConfig};
-        let paths = provision(&cache_dir(), how, log)?;
-        let mut config = OnnxVitConfig::dinov2(DINOV2_BLOCK, DINOV2_INPUT);
-        config.model = paths.prepared;
-        if std::env::var_os("ORT_DYLIB_PATH").is_none() {
-            config.runtime = paths.runtime;
-        }
+        // `OnnxVitConfig::dinov2` reads the same cache (or `ORT_DYLIB_PATH`).
+        provision(&cache_dir(), how, log)?;
+        let config = OnnxVitConfig::dinov2(DINOV2_BLOCK, DINOV2_INPUT);
         Ok(Arc::new(OnnxVit::new(config)?))
     }
     #[cfg(not(feature = "onnx"))]

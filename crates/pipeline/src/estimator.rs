@@ -508,7 +508,6 @@ struct ViewPose {
     inliers: usize,
 }
 
-/// A hypothesis before scoring: source, pose, confidence, view.
 /// A pose to score: where it came from, the pose, its view's confidence
 /// and the view.
 #[derive(Debug, Clone, Copy)]
@@ -831,12 +830,11 @@ impl Estimator {
         mask: &Mask,
         reference: &ReferenceModel,
     ) -> Result<PoseEstimate, PipelineError> {
-        let coarse = self.estimate_coarse(frame, mask, reference)?;
+        let start = Instant::now();
+        let (frame, beyond) = self.within_max_depth(frame, mask)?;
+        let coarse = self.coarse_checked(start, &frame, beyond, mask, reference)?;
         match &self.refinement {
-            Some(setup) => {
-                let (frame, _) = self.within_max_depth(frame, mask)?;
-                self.refine(&frame, mask, reference, &coarse, setup)
-            }
+            Some(setup) => self.refine(&frame, mask, reference, &coarse, setup),
             None => Ok(coarse),
         }
     }
@@ -882,6 +880,20 @@ impl Estimator {
         reference: &ReferenceModel,
     ) -> Result<PoseEstimate, PipelineError> {
         let start = Instant::now();
+        let (frame, beyond) = self.within_max_depth(frame, mask)?;
+        self.coarse_checked(start, &frame, beyond, mask, reference)
+    }
+
+    /// [`Estimator::estimate_coarse`] on a frame already within the maximum
+    /// depth, `beyond` mask pixels having been beyond it.
+    fn coarse_checked(
+        &self,
+        start: Instant,
+        frame: &RgbdFrame,
+        beyond: usize,
+        mask: &Mask,
+        reference: &ReferenceModel,
+    ) -> Result<PoseEstimate, PipelineError> {
         if reference.extractor != self.feature_name() {
             return Err(PipelineError::ReferenceMismatch {
                 reference: reference.extractor.clone(),
@@ -898,8 +910,6 @@ impl Estimator {
                 min: MIN_MASK_PX,
             });
         }
-        let (frame, beyond) = self.within_max_depth(frame, mask)?;
-        let frame = frame.as_ref();
         let mut warnings = input_warnings(frame, mask);
         if beyond > 0 {
             warnings.push(Warning::DepthBeyondMax {

@@ -27,7 +27,7 @@ impl Correspondence {
 
 /// Bounding-box diagonal of the target points: the yardstick of
 /// [`crate::Threshold::Relative`].
-fn target_extent(data: &[Correspondence]) -> f64 {
+pub(crate) fn target_extent(data: &[Correspondence]) -> f64 {
     let pts: Vec<Point3<f64>> = data.iter().map(|c| c.dst).collect();
     Aabb::from_points(&pts).map_or(0.0, |b| b.diagonal())
 }

@@ -138,6 +138,34 @@ pub enum Threshold {
     Relative(f64),
 }
 
+impl Threshold {
+    /// The threshold in absolute units, given the data's `extent` (used by
+    /// [`Threshold::Relative`]).
+    pub fn absolute(self, extent: f64) -> f64 {
+        match self {
+            Self::Absolute(t) => t,
+            Self::Relative(f) => f * extent,
+        }
+    }
+
+    /// Checks that the value is a finite positive distance or fraction.
+    ///
+    /// # Errors
+    /// [`RegistrationError::InvalidConfig`] naming `threshold`.
+    pub(crate) fn validate(self) -> Result<()> {
+        let (Self::Absolute(t) | Self::Relative(t)) = self;
+        if t.is_finite() && t > 0.0 {
+            Ok(())
+        } else {
+            Err(RegistrationError::InvalidConfig {
+                field: "threshold",
+                value: t,
+                hint: "a finite positive distance or fraction",
+            })
+        }
+    }
+}
+
 /// RANSAC settings. The defaults follow the paper (up to 1,000 hypotheses);
 /// the early stop at 99.9 % confidence and local optimisation are on.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -188,12 +216,7 @@ impl RansacConfig {
         if self.max_iters == 0 {
             return bad("max_iters", 0.0, "at least 1 hypothesis");
         }
-        let t = match self.threshold {
-            Threshold::Absolute(t) | Threshold::Relative(t) => t,
-        };
-        if !(t.is_finite() && t > 0.0) {
-            return bad("threshold", t, "a finite positive distance or fraction");
-        }
+        self.threshold.validate()?;
         if !(self.confidence.is_finite() && self.confidence > 0.0) {
             return bad(
                 "confidence",
@@ -329,10 +352,7 @@ where
     S: Sampler,
 {
     config.validate()?;
-    let threshold = match config.threshold {
-        Threshold::Absolute(t) => t,
-        Threshold::Relative(f) => f * estimator.extent(data),
-    };
+    let threshold = config.threshold.absolute(estimator.extent(data));
     let n = data.len();
     let empty = RansacResult {
         model: None,

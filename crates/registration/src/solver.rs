@@ -10,8 +10,7 @@
 //!   and less convex; standalone (from the all-points fit) or warm-started
 //!   from another solver's pose.
 
-use nalgebra::Point3;
-use universal6d_core::{Aabb, Sim3};
+use universal6d_core::Sim3;
 
 use crate::{
     Correspondence, RansacConfig, RegistrationError, Threshold, Umeyama, ransac_similarity,
@@ -120,16 +119,6 @@ fn fit(
         Umeyama::similarity()
     };
     solver.fit_with(data.len(), |i| (data[i].src, data[i].dst, weight(i)))
-}
-
-fn absolute(threshold: Threshold, data: &[Correspondence]) -> f64 {
-    match threshold {
-        Threshold::Absolute(t) => t,
-        Threshold::Relative(f) => {
-            let pts: Vec<Point3<f64>> = data.iter().map(|c| c.dst).collect();
-            f * Aabb::from_points(&pts).map_or(0.0, |b| b.diagonal())
-        }
-    }
 }
 
 fn residual_sq(model: &Sim3, c: &Correspondence) -> f64 {
@@ -258,12 +247,7 @@ impl Gnc {
     fn validate(&self) -> Result<(), RegistrationError> {
         let bad =
             |field, value: f64, hint| Err(RegistrationError::InvalidConfig { field, value, hint });
-        let t = match self.threshold {
-            Threshold::Absolute(t) | Threshold::Relative(t) => t,
-        };
-        if !(t.is_finite() && t > 0.0) {
-            return bad("threshold", t, "a finite positive distance or fraction");
-        }
+        self.threshold.validate()?;
         if !(self.mu_factor.is_finite() && self.mu_factor > 1.0) {
             return bad("mu_factor", self.mu_factor, "a factor above 1");
         }
@@ -286,7 +270,9 @@ impl Solver for Gnc {
     fn solve(&self, data: &[Correspondence]) -> Result<Solution, RegistrationError> {
         self.validate()?;
         check_input(data, self.rigid)?;
-        let tau = absolute(self.threshold, data);
+        let tau = self
+            .threshold
+            .absolute(crate::estimator::target_extent(data));
         if !(tau.is_finite() && tau > 0.0) {
             return Err(RegistrationError::Degenerate(
                 crate::Degeneracy::CoincidentPoints,
