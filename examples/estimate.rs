@@ -8,6 +8,9 @@
 //! # another frame and other references:
 //! cargo run --release -p universal6d-examples --features onnx --example estimate -- \
 //!     ../shared/data/nocs/real_train/scene_1/0000 ../shared/data/reference/wild6d
+//! # only the first 2 objects (CI runs an unoptimised build):
+//! cargo run --release -p universal6d-examples --features onnx --example estimate -- \
+//!     ../shared/data/nocs/real_train/scene_1/0000 ../shared/data/reference/wild6d 2
 //! ```
 //!
 //! `tests/embed` builds this same file outside the workspace (CI runs it).
@@ -34,6 +37,12 @@ fn run() -> Result<bool, Box<dyn std::error::Error>> {
     let references = args
         .next()
         .map_or_else(|| data_root().join("reference/wild6d"), PathBuf::from);
+    let max_objects = match args.next() {
+        Some(n) => n
+            .parse::<usize>()
+            .map_err(|e| format!("the third argument (most objects) {n:?}: {e}"))?,
+        None => usize::MAX,
+    };
     let file = |s: &str| PathBuf::from(format!("{}_{s}", prefix.display()));
 
     let estimator = Estimator::dinov2()?;
@@ -46,7 +55,11 @@ fn run() -> Result<bool, Box<dyn std::error::Error>> {
     let ids = io::load_instance_ids(file("mask.png"))?;
     let mut models: BTreeMap<String, ReferenceModel> = BTreeMap::new();
     let mut all_good = true;
+    let mut estimated = 0;
     for inst in io::load_nocs_meta(file("meta.txt"))? {
+        if estimated == max_objects {
+            break;
+        }
         let Some(category) = inst.category else {
             continue;
         };
@@ -63,6 +76,7 @@ fn run() -> Result<bool, Box<dyn std::error::Error>> {
         }
         let reference = &models[category.name()];
         let e = estimator.estimate(&frame, &mask, reference)?;
+        estimated += 1;
         // The box centre must lie within the box's own size of the observed
         // surface (its median depth; in front of it for a bowl seen from
         // above, behind it for a can).
