@@ -205,25 +205,30 @@ struct EstimateArgs {
     /// Mask image: binary, or instance ids with --mask-id.
     #[arg(long)]
     mask: PathBuf,
-    /// Instance id selecting the object in an id mask. Without it, 0 and
-    /// 255 are background and the mask must hold one other value.
+    /// Instance id selecting the object in an id mask; repeat it to
+    /// estimate several objects of the frame in one process (the model is
+    /// loaded and each reference built once). Without it, 0 and 255 are
+    /// background and the mask must hold one other value.
     #[arg(long)]
-    mask_id: Option<u8>,
+    mask_id: Vec<u8>,
     /// Intrinsics `fx,fy,cx,cy` (OpenCV convention: pixel centres at integers).
     #[arg(long)]
     intrinsics: String,
     /// Reference mesh of the category (OBJ, glTF or GLB); normalised to the
-    /// NOCS frame (centred, unit diagonal).
-    #[arg(long)]
-    reference: PathBuf,
+    /// NOCS frame (centred, unit diagonal). Once for all objects, or once
+    /// per `--mask-id`, in the same order.
+    #[arg(long, required = true)]
+    reference: Vec<PathBuf>,
     /// Category of the object (decides the symmetry handling): a NOCS
-    /// category, or `other` for any other (no symmetry assumed).
-    #[arg(long, default_value = "other", value_parser = clap::builder::PossibleValuesParser::new(
+    /// category, or `other` for any other (no symmetry assumed). Once for
+    /// all objects, or once per `--mask-id`, in the same order.
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(
         ["bottle", "bowl", "camera", "can", "laptop", "mug", "other"]))]
-    category: String,
+    category: Vec<String>,
     #[command(flatten)]
     method: MethodArgs,
-    /// Output JSON file.
+    /// Output JSON file; with several `--mask-id`s a folder, which gets
+    /// `<mask-id>.json` per object.
     #[arg(long)]
     output: PathBuf,
 }
@@ -306,10 +311,10 @@ fn main() -> ExitCode {
                 depth: a.depth,
                 depth_scale: a.depth_scale,
                 mask: a.mask,
-                mask_id: a.mask_id,
+                mask_ids: a.mask_id,
                 intrinsics: a.intrinsics,
-                reference: a.reference,
-                category: a.category,
+                references: a.reference,
+                categories: a.category,
                 output: a.output,
             },
             &a.method,

@@ -36,6 +36,19 @@ pub struct TimingsRecord {
     pub total: f64,
 }
 
+/// What an `estimate` process paid before its first estimate, milliseconds:
+/// written to the first object that paid it, 0 on the others (so that the
+/// sum over a call's files is the call's cold-start cost).
+#[derive(Debug, Serialize)]
+pub struct ColdStartRecord {
+    /// Loading the feature backends (the ONNX session) and building the
+    /// estimator.
+    pub model_load: f64,
+    /// Building the reference model (normalising the mesh, rendering and
+    /// extracting its views).
+    pub reference: f64,
+}
+
 /// One estimate, the `estimate` command's output format.
 #[derive(Debug, Serialize)]
 pub struct EstimateRecord {
@@ -66,6 +79,9 @@ pub struct EstimateRecord {
     /// matching; absent when it was used as shot.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub upright_roll_deg: Option<f64>,
+    /// Cold-start costs (`estimate` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cold_start_ms: Option<ColdStartRecord>,
 }
 
 impl EstimateRecord {
@@ -93,6 +109,7 @@ impl EstimateRecord {
             },
             warnings: e.warnings.iter().map(ToString::to_string).collect(),
             upright_roll_deg: e.upright_roll_deg,
+            cold_start_ms: None,
         }
     }
 }

@@ -4,7 +4,7 @@ use std::io::{IsTerminal, Write};
 use std::time::Instant;
 
 use universal6d_eval::{AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, IouMode, ObjectResult};
-use universal6d_pipeline::Timings;
+use universal6d_pipeline::{ForwardUnit, STAGES, Timings, UNIT_INPUT_PX, stage_ms};
 
 use crate::rows::{Row, Tally};
 use crate::runner::Evaluation;
@@ -88,22 +88,27 @@ pub(crate) fn summary(
     rows: &[Row],
     main_row: usize,
     p: usize,
+    unit: &ForwardUnit,
 ) -> String {
-    let mut s = table_header("method", &["failed", "features ms", "other ms"]);
+    let mut s = table_header(
+        "method",
+        &["failed", "features ms", "other ms", "units/object"],
+    );
     s += &fmt_row(
         "trivial baseline",
         &AccuracyTable::new(baseline, IouMode::Corrected),
-        " | | |",
+        " | | | |",
     );
     for r in rows {
         let t = r.tally(p).unwrap_or(EMPTY);
         let n = t.timings.len().max(1) as f64;
         let f = t.timings.iter().map(|t| t.features_ms).sum::<f64>() / n;
         let o = t.timings.iter().map(|t| t.other_ms()).sum::<f64>() / n;
+        let u = unit.units(f + o);
         s += &fmt_row(
             &r.label,
             &AccuracyTable::new(&t.results, IouMode::Corrected),
-            &format!(" {} | {f:.0} | {o:.0} |", t.failures),
+            &format!(" {} | {f:.0} | {o:.0} | {u:.2} |", t.failures),
         );
     }
     s += &format!(
@@ -112,26 +117,35 @@ pub(crate) fn summary(
     );
     if let Some(main) = rows.get(main_row) {
         let mt = main.tally(p).unwrap_or(EMPTY);
-        let n = mt.timings.len().max(1) as f64;
-        let mean = |g: fn(&Timings) -> f64| mt.timings.iter().map(g).sum::<f64>() / n;
         s += &format!(
             "\ntrivial baseline per category:\n{}\n{} per category:\n{}",
             AccuracyTable::new(baseline, IouMode::Corrected).to_markdown("category"),
             main.label,
             AccuracyTable::new(&mt.results, IouMode::Corrected).to_markdown("category")
         );
-        s += &format!(
-            "\ntime per object ({}): total {:.0} ms = features {:.0} + render {:.0} + correspond {:.0} + ransac {:.0} + scoring {:.0} + refine {:.0} (+ rest); non-network share {:.1} %\n",
-            main.label,
-            mean(|t| t.total_ms),
-            mean(|t| t.features_ms),
-            mean(|t| t.render_ms),
-            mean(|t| t.correspond_ms),
-            mean(|t| t.ransac_ms),
-            mean(|t| t.scoring_ms),
-            mean(|t| t.refine_ms),
-            100.0 * mean(Timings::other_ms) / mean(|t| t.total_ms).max(1e-9),
-        );
+        s += &stage_table(&main.label, &mt.timings, unit);
+    }
+    s
+}
+
+/// The mean time per object of each stage, in milliseconds and in units of
+/// one forward (`unit`), as a table.
+pub(crate) fn stage_table(label: &str, timings: &[Timings], unit: &ForwardUnit) -> String {
+    let n = timings.len().max(1) as f64;
+    let mut mean = [0.0; 8];
+    for t in timings {
+        for (m, v) in mean.iter_mut().zip(stage_ms(t)) {
+            *m += v / n;
+        }
+    }
+    let mut s = format!(
+        "\ntime per object ({label}, {} objects; units: forwards of {} at {UNIT_INPUT_PX} px, {:.1} ms each):\n| stage | ms | units |\n|---|---|---|\n",
+        timings.len(),
+        unit.backend,
+        unit.ms
+    );
+    for (name, ms) in STAGES.iter().zip(mean) {
+        s += &format!("| {name} | {ms:.0} | {:.2} |\n", unit.units(ms));
     }
     s
 }

@@ -11,9 +11,9 @@ use universal6d_eval::{IouMode, ObjectPose, ObjectResult};
 use universal6d_features2d::FeatureExtractor;
 use universal6d_features3d::Fpfh;
 use universal6d_pipeline::{
-    AlignSource, Backend, Estimator, EstimatorConfig, Gnc, HypothesisConfig, PoseEstimate,
-    PoseRefiner, Provision, RansacUmeyama, ReferenceModel, RefinementSetup, Refiner, ScaledIcp,
-    Timings, UprightConfig, choose_backend,
+    AlignSource, Backend, Estimator, EstimatorConfig, ForwardUnit, Gnc, HypothesisConfig,
+    PoseEstimate, PoseRefiner, Provision, RansacUmeyama, ReferenceModel, RefinementSetup, Refiner,
+    ScaledIcp, Timings, UprightConfig, choose_backend,
 };
 
 use crate::{Align, CliError, Features, MethodArgs, RefinerChoice, SolverChoice, TableArgs};
@@ -257,6 +257,18 @@ impl Row {
                 t.results.push(ObjectResult::miss(gt));
                 None
             }
+        }
+    }
+
+    /// One forward of this row's feature backends (a coarse row's own; a
+    /// row built on the main coarse estimate has none).
+    pub(crate) fn forward_unit(&self) -> Result<ForwardUnit, CliError> {
+        match &self.kind {
+            Kind::Coarse(e) => Ok(e.forward_unit(5)?),
+            Kind::Post(_) => Err(CliError(format!(
+                "row {} has no feature backend to time",
+                self.label
+            ))),
         }
     }
 

@@ -9,10 +9,12 @@ use universal6d_eval::{
     AccuracyTable, IouMode, NocsDataset, ObjectPose, ObjectResult, Perturbation,
     parse_perturbations, trivial_baseline,
 };
-use universal6d_pipeline::PoseEstimate;
+use universal6d_pipeline::{ForwardUnit, PoseEstimate, UNIT_INPUT_PX};
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
-use crate::records::{EstimateRecord, GtRecord, check_writable, file_stem, write_json};
+use crate::records::{
+    ColdStartRecord, EstimateRecord, GtRecord, check_writable, file_stem, write_json,
+};
 use crate::{CliError, MethodArgs, RefinerChoice, TableArgs, overlay};
 
 use crate::report::{Progress, peak_rss_mb, per_object_lines, perturbation_summary, summary};
@@ -28,16 +30,111 @@ pub struct EstimateInputs {
     pub depth_scale: f64,
     /// Mask image.
     pub mask: PathBuf,
-    /// Instance id.
-    pub mask_id: Option<u8>,
+    /// Instance ids, one object each (empty: the mask's one object).
+    pub mask_ids: Vec<u8>,
     /// `fx,fy,cx,cy`.
     pub intrinsics: String,
-    /// Reference mesh.
-    pub reference: PathBuf,
-    /// Category name.
-    pub category: String,
-    /// Output JSON.
+    /// Reference meshes: one for every object, or one per instance id.
+    pub references: Vec<PathBuf>,
+    /// Category names: none (`other`), one for every object, or one per
+    /// instance id.
+    pub categories: Vec<String>,
+    /// Output JSON (one object) or folder (several).
     pub output: PathBuf,
+}
+
+/// One object of an `estimate` call.
+struct Job {
+    id: Option<u8>,
+    mask: Mask,
+    reference: PathBuf,
+    category: Category,
+    output: PathBuf,
+}
+
+/// The `i`-th of `n` values given once for all or once per object.
+fn per_object<'v, T>(
+    values: &'v [T],
+    i: usize,
+    n: usize,
+    flag: &str,
+) -> Result<Option<&'v T>, CliError> {
+    match values.len() {
+        0 => Ok(None),
+        1 => Ok(values.first()),
+        m if m == n => Ok(values.get(i)),
+        m => Err(CliError(format!(
+            "{flag} is given {m} times for {n} --mask-id values: give it once for all objects or once per --mask-id, in the same order"
+        ))),
+    }
+}
+
+/// The objects of an `estimate` call, each checked (mask, depth under it,
+/// output path) before any estimate runs.
+fn jobs(a: &EstimateInputs, frame: &RgbdFrame, max_depth_m: f64) -> Result<Vec<Job>, CliError> {
+    let ids = load_instance_ids(&a.mask)?;
+    let wanted: Vec<Option<u8>> = if a.mask_ids.is_empty() {
+        vec![None]
+    } else {
+        a.mask_ids.iter().copied().map(Some).collect()
+    };
+    let n = wanted.len();
+    if n > 1 {
+        if a.output.is_file() {
+            return Err(CliError(format!(
+                "{}: is a file; with several --mask-id values --output is a folder (one <mask-id>.json per object)",
+                a.output.display()
+            )));
+        }
+        std::fs::create_dir_all(&a.output)
+            .map_err(|e| CliError(format!("{}: cannot create folder: {e}", a.output.display())))?;
+    }
+    let mut out = Vec::with_capacity(n);
+    for (i, id) in wanted.iter().enumerate() {
+        if wanted[..i].contains(id) {
+            return Err(CliError(format!(
+                "--mask-id {} is given twice",
+                id.map_or(0, u32::from)
+            )));
+        }
+        let mask = ids.object_mask(*id, &a.mask)?;
+        let under = frame.masked_depths(&mask)?;
+        if !under.iter().any(|d| f64::from(*d) <= max_depth_m) {
+            let beyond = if under.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " ({} pixels are beyond --max-depth-m {max_depth_m} m, e.g. a sensor's invalid marker)",
+                    under.len()
+                )
+            };
+            let which = id.map_or(String::new(), |id| format!(" {id}"));
+            return Err(CliError(format!(
+                "{}: no pixel under the mask{which} has valid depth{beyond}; check the depth image and --depth-scale",
+                a.depth.display()
+            )));
+        }
+        let reference = per_object(&a.references, i, n, "--reference")?
+            .ok_or_else(|| CliError("--reference is required".into()))?
+            .clone();
+        let category = per_object(&a.categories, i, n, "--category")?
+            .map_or(Category::Other("other".into()), |c| {
+                c.parse().unwrap_or(Category::Other(c.clone()))
+            });
+        let output = match id {
+            Some(id) if n > 1 => a.output.join(format!("{id}.json")),
+            _ => a.output.clone(),
+        };
+        check_writable(&output)?;
+        out.push(Job {
+            id: *id,
+            mask,
+            reference,
+            category,
+            output,
+        });
+    }
+    Ok(out)
 }
 
 fn parse_intrinsics(s: &str, w: u32, h: u32) -> Result<Intrinsics, CliError> {
@@ -54,8 +151,11 @@ fn parse_intrinsics(s: &str, w: u32, h: u32) -> Result<Intrinsics, CliError> {
     Ok(Intrinsics::from_pixel_center_integer(fx, fy, cx, cy, w, h)?)
 }
 
-/// `universal6d estimate`. Every input is checked before the estimate,
-/// which takes seconds: the output path, the depth under the mask.
+/// `universal6d estimate`: every object of the frame in one process. Every
+/// input is checked before the estimates, which take seconds: the output
+/// paths, the masks and the depth under them. The model is loaded once and
+/// each distinct reference built once; those cold-start costs are written
+/// to the first object that paid them (`cold_start_ms`).
 pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
     let start = Instant::now();
     let step = |what: &str| eprintln!("[{:>5.1} s] {what}", start.elapsed().as_secs_f64());
@@ -65,68 +165,86 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
             a.depth_scale
         )));
     }
-    check_writable(&a.output)?;
+    if a.mask_ids.len() <= 1 {
+        check_writable(&a.output)?;
+    }
     let color = load_rgb(&a.color)?;
     let depth = load_depth(&a.depth, a.depth_scale as f32)?;
-    let mask = load_instance_ids(&a.mask)?.object_mask(a.mask_id, &a.mask)?;
     let (w, h) = color.size();
     let k = parse_intrinsics(&a.intrinsics, w, h)?;
     let frame = RgbdFrame::new(color, depth, k)?;
-    let under = frame.masked_depths(&mask)?;
-    if !under.iter().any(|d| f64::from(*d) <= m.max_depth_m) {
-        let beyond = if under.is_empty() {
-            String::new()
-        } else {
-            format!(
-                " ({} pixels are beyond --max-depth-m {} m, e.g. a sensor's invalid marker)",
-                under.len(),
-                m.max_depth_m
-            )
-        };
-        return Err(CliError(format!(
-            "{}: no pixel under the mask has valid depth{beyond}; check the depth image and --depth-scale",
-            a.depth.display()
-        )));
-    }
-    let category: Category = a
-        .category
-        .parse()
-        .unwrap_or(Category::Other(a.category.clone()));
+    let jobs = jobs(a, &frame, m.max_depth_m)?;
+    let t = Instant::now();
     let (ex, label) = backend(m)?;
-    step(&format!("features: {label}"));
     let est = estimator(&ex, m, Coarse::of(m), refinement(m)?)?;
-    let mesh = load_reference(&a.reference)?;
-    step(&format!(
-        "reference {}: {} vertices, {} triangles; rendering and extracting its views",
-        a.reference.display(),
-        mesh.positions.len(),
-        mesh.triangles.len()
-    ));
-    let reference = est
-        .reference(mesh, category.clone())
-        .map_err(|e| CliError(format!("{}: {e}", a.reference.display())))?;
-    step(&format!(
-        "estimating ({} mask pixels; coarse stage{})",
-        mask.count(),
-        if m.no_refine || m.refiner == RefinerChoice::None {
-            ""
-        } else {
-            ", then refinement"
+    let mut model_load_ms = Some(ms_since(t));
+    step(&format!("features: {label}"));
+    let mut references: Vec<(PathBuf, String, universal6d_pipeline::ReferenceModel)> = Vec::new();
+    for (i, job) in jobs.iter().enumerate() {
+        let key = (job.reference.clone(), job.category.name().to_string());
+        let mut reference_ms = None;
+        let r = match references
+            .iter()
+            .position(|(p, c, _)| (p, c) == (&key.0, &key.1))
+        {
+            Some(r) => r,
+            None => {
+                let mesh = load_reference(&job.reference)?;
+                step(&format!(
+                    "reference {}: {} vertices, {} triangles; rendering and extracting its views",
+                    job.reference.display(),
+                    mesh.positions.len(),
+                    mesh.triangles.len()
+                ));
+                let t = Instant::now();
+                let model = est
+                    .reference(mesh, job.category.clone())
+                    .map_err(|e| CliError(format!("{}: {e}", job.reference.display())))?;
+                reference_ms = Some(ms_since(t));
+                references.push((key.0, key.1, model));
+                references.len() - 1
+            }
+        };
+        let (which, of) = match job.id {
+            Some(id) if jobs.len() > 1 => (
+                format!("object {id}: "),
+                format!("object {id}, {}/{}, ", i + 1, jobs.len()),
+            ),
+            _ => (String::new(), String::new()),
+        };
+        step(&format!(
+            "estimating ({of}{} mask pixels; coarse stage{})",
+            job.mask.count(),
+            if m.no_refine || m.refiner == RefinerChoice::None {
+                ""
+            } else {
+                ", then refinement"
+            }
+        ));
+        let e = est.estimate(&frame, &job.mask, &references[r].2)?;
+        for w in &e.warnings {
+            eprintln!("warning: {which}{w}");
         }
-    ));
-    let e = est.estimate(&frame, &mask, &reference)?;
-    for w in &e.warnings {
-        eprintln!("warning: {w}");
+        let id = job.id.map_or(String::new(), |id| id.to_string());
+        let mut record = EstimateRecord::new(&id, job.category.name(), &e);
+        record.cold_start_ms = Some(ColdStartRecord {
+            model_load: model_load_ms.take().unwrap_or(0.0),
+            reference: reference_ms.unwrap_or(0.0),
+        });
+        write_json(&job.output, &record)?;
+        step(&format!(
+            "wrote {} (scale {:.3} m, confidence {:.3}, estimate {:.0} ms)",
+            job.output.display(),
+            e.pose.scale,
+            e.confidence,
+            e.timings.total_ms
+        ));
     }
-    write_json(&a.output, &EstimateRecord::new("", category.name(), &e))?;
-    step(&format!(
-        "wrote {} (scale {:.3} m, confidence {:.3}, estimate {:.0} ms)",
-        a.output.display(),
-        e.pose.scale,
-        e.confidence,
-        e.timings.total_ms
-    ));
     Ok(())
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }
 
 fn reference_dir_loader(dir: &Path) -> impl Fn(&Category) -> Result<Mesh, CliError> + '_ {
@@ -151,6 +269,9 @@ pub(crate) struct Evaluation<'a> {
     pub(crate) baseline: Vec<Vec<ObjectResult>>,
     pub(crate) gts: Vec<Vec<GtRecord>>,
     pub(crate) table: &'a TableArgs,
+    /// One forward of the main estimator's backends, timed at the start
+    /// (and, in [`Evaluation::finish`], again at the end).
+    pub(crate) unit: Vec<ForwardUnit>,
 }
 
 /// One object of a frame: its mask, ground truth and id.
@@ -167,6 +288,7 @@ impl<'a> Evaluation<'a> {
         let (ex, label) = backend(m)?;
         let (rows, main_row) = rows(&ex, &label, m, table)?;
         let n = perturbations.len();
+        let unit = vec![rows[0].forward_unit()?];
         Ok(Self {
             rows,
             main_row,
@@ -174,6 +296,7 @@ impl<'a> Evaluation<'a> {
             baseline: vec![Vec::new(); n],
             gts: (0..n).map(|_| Vec::new()).collect(),
             table,
+            unit,
         })
     }
 
@@ -242,8 +365,11 @@ impl<'a> Evaluation<'a> {
     /// Writes `gt.json` and prints the header, the tables (one per
     /// perturbation, then the per-perturbation summary) and (on request) the
     /// per-object errors.
-    fn finish(self, header: &str) -> Result<(), CliError> {
+    fn finish(mut self, header: &str) -> Result<(), CliError> {
         eprintln!();
+        self.unit.push(self.rows[0].forward_unit()?);
+        let unit =
+            ForwardUnit::mean(&self.unit).ok_or_else(|| CliError("no forward was timed".into()))?;
         for p in 0..self.perturbations.len() {
             if let Some(dir) = self.output_dir(p) {
                 write_json(&dir.join("gt.json"), &self.gts[p])?;
@@ -253,7 +379,7 @@ impl<'a> Evaluation<'a> {
             println!("{header}, {} objects, {pert}\n", self.baseline[p].len());
             print!(
                 "{}",
-                summary(&self.baseline[p], &self.rows, self.main_row, p)
+                summary(&self.baseline[p], &self.rows, self.main_row, p, &unit)
             );
             if self.table.per_object {
                 print!("{}", per_object_lines(&self.rows[self.main_row], p));
@@ -263,6 +389,14 @@ impl<'a> Evaluation<'a> {
         if self.perturbations.len() > 1 {
             print!("{}", perturbation_summary(&self));
         }
+        println!(
+            "time unit: one forward of {} at {UNIT_INPUT_PX} px, {:.1} ms in this run (median of {} at the start: {:.1} ms, at the end: {:.1} ms)",
+            unit.backend,
+            unit.ms,
+            self.unit[0].samples,
+            self.unit[0].ms,
+            self.unit[self.unit.len() - 1].ms
+        );
         if let Some(mb) = peak_rss_mb() {
             println!("peak resident memory: {mb:.0} MB");
         }

@@ -137,6 +137,80 @@ fn estimate_writes_one_json() {
 }
 
 #[test]
+fn estimate_takes_several_objects_in_one_process() {
+    let data = require_data!();
+    let dir = scratch_dir("cli-estimate-many").unwrap().join("out");
+    let _ = std::fs::remove_dir_all(&dir);
+    let p = |s: &str| data.join(format!("nocs/real_train/scene_1/0000_{s}"));
+    // Instances 1 (mug) and 2 (bowl) of the sample frame's meta file.
+    let meta = std::fs::read_to_string(p("meta.txt")).unwrap();
+    let class = |id: &str| {
+        meta.lines()
+            .find(|l| l.split_whitespace().next() == Some(id))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .unwrap()
+            .to_string()
+    };
+    assert_eq!((class("1").as_str(), class("2").as_str()), ("6", "2"));
+    let run = |extra: &[&str], refs: &[&str]| {
+        let mut c = cli();
+        c.arg("estimate")
+            .arg("--color")
+            .arg(p("color.png"))
+            .arg("--depth")
+            .arg(p("depth.png"))
+            .arg("--mask")
+            .arg(p("mask.png"))
+            .args(["--intrinsics", "591.0125,590.16775,322.525,244.11084"]);
+        for r in refs {
+            c.arg("--reference")
+                .arg(data.join(format!("reference/wild6d/{r}.obj")));
+        }
+        c.args(extra)
+            .args(["--features", "descriptor", "--no-refine", "--output"])
+            .arg(&dir)
+            .output()
+            .unwrap()
+    };
+    let o = run(
+        &[
+            "--mask-id",
+            "1",
+            "--mask-id",
+            "2",
+            "--category",
+            "mug",
+            "--category",
+            "bowl",
+        ],
+        &["mug", "bowl"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, b) = (json(&dir.join("1.json")), json(&dir.join("2.json")));
+    assert_eq!(
+        (&a["category"], &b["category"]),
+        (&"mug".into(), &"bowl".into())
+    );
+    assert_eq!((&a["id"], &b["id"]), (&"1".into(), &"2".into()));
+    // The model is loaded once: the first object pays for it, the second
+    // does not; each built its own reference.
+    let cold = |e: &serde_json::Value, k: &str| e["cold_start_ms"][k].as_f64().unwrap();
+    assert!(cold(&a, "model_load") > 0.0 && cold(&b, "model_load") == 0.0);
+    assert!(cold(&a, "reference") > 0.0 && cold(&b, "reference") > 0.0);
+    // Two references for three ids: a clear error before any estimate.
+    let o = run(
+        &["--mask-id", "1", "--mask-id", "2", "--mask-id", "3"],
+        &["mug", "bowl"],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--reference is given 2 times for 3 --mask-id values"),
+        "{err}"
+    );
+}
+
+#[test]
 fn bench_synthetic_runs_with_the_baseline_first() {
     let o = cli()
         .args([
@@ -155,6 +229,11 @@ fn bench_synthetic_runs_with_the_baseline_first() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(stdout.contains("| trivial baseline |"), "{stdout}");
     assert!(stdout.contains("time per object"), "{stdout}");
+    // The per-stage table in ms and forward units, and the unit itself.
+    for row in ["| features |", "| refine |", "| total |"] {
+        assert!(stdout.contains(row), "missing {row}: {stdout}");
+    }
+    assert!(stdout.contains("time unit: one forward of"), "{stdout}");
 }
 
 #[test]

@@ -80,12 +80,14 @@
 
 mod backend;
 mod compare;
+mod cost;
 mod estimator;
 mod refinement;
 
 pub use backend::{Backend, ChosenBackend, DINOV2_BLOCK, DINOV2_INPUT, choose_backend, dinov2};
 
 pub use compare::CompareScore;
+pub use cost::{ForwardUnit, STAGES, UNIT_INPUT_PX, stage_ms};
 pub use estimator::{
     Estimator, EstimatorBuilder, Hypothesis, HypothesisSource, MIN_MASK_PX, PoseEstimate,
     ReferenceModel, SMALL_MASK_PX, Timings, ViewDiagnostics, Warning, input_warnings,
