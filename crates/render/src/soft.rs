@@ -77,6 +77,70 @@ fn sigmoid(x: f64) -> f64 {
     }
 }
 
+/// A projected triangle's edges, precomputed once for the forward pass:
+/// per edge its start `a`, direction `b − a` and squared length.
+struct Edges {
+    a: [[f64; 2]; 3],
+    ab: [[f64; 2]; 3],
+    len2: [f64; 3],
+}
+
+impl Edges {
+    fn new(t: [[f64; 2]; 3]) -> Self {
+        let mut e = Self {
+            a: t,
+            ab: [[0.0; 2]; 3],
+            len2: [0.0; 3],
+        };
+        for i in 0..3 {
+            let (a, b) = (t[i], t[(i + 1) % 3]);
+            e.ab[i] = [b[0] - a[0], b[1] - a[1]];
+            e.len2[i] = e.ab[i][0] * e.ab[i][0] + e.ab[i][1] * e.ab[i][1];
+        }
+        e
+    }
+
+    /// The value of [`signed_dist_sq`] at `p`, with the same arithmetic.
+    fn signed_dist_sq(&self, p: [f64; 2]) -> f64 {
+        let mut best = f64::INFINITY;
+        for e in 0..3 {
+            let (a, ab, len2) = (self.a[e], self.ab[e], self.len2[e]);
+            let s = if len2 > 0.0 {
+                (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let r = [p[0] - (a[0] + s * ab[0]), p[1] - (a[1] + s * ab[1])];
+            best = best.min(r[0] * r[0] + r[1] * r[1]);
+        }
+        // The edge functions of signed_dist_sq: (b − a) × (p − a).
+        let w: [f64; 3] = std::array::from_fn(|e| {
+            let (a, ab) = (self.a[e], self.ab[e]);
+            ab[0] * (p[1] - a[1]) - ab[1] * (p[0] - a[0])
+        });
+        let inside = (w[0] >= 0.0 && w[1] >= 0.0 && w[2] >= 0.0)
+            || (w[0] <= 0.0 && w[1] <= 0.0 && w[2] <= 0.0);
+        if inside { best } else { -best }
+    }
+}
+
+/// Keeps `top[..*count]` the (at most `top.len()`) largest contributions,
+/// ordered by `D` descending, ties by triangle id ascending; candidates
+/// arrive in ascending triangle id.
+fn insert_top(top: &mut [(u32, f64)], count: &mut u32, cand: (u32, f64)) {
+    let n = *count as usize;
+    let k = top.len();
+    // After every kept entry with D >= cand's (equal D: lower id first).
+    let pos = top[..n].partition_point(|&(_, d)| d >= cand.1);
+    if pos >= k {
+        return;
+    }
+    let end = n.min(k - 1);
+    top.copy_within(pos..end, pos + 1);
+    top[pos] = cand;
+    *count = (n + 1).min(k) as u32;
+}
+
 /// Signed squared distance from `p` to a triangle and its gradient with
 /// respect to the three corners (`δ · d²`, positive inside).
 fn signed_dist_sq(p: [f64; 2], t: [[f64; 2]; 3]) -> (f64, [[f64; 2]; 3]) {
@@ -182,6 +246,11 @@ impl SoftSilhouette {
             }
         }
         let k = params.k_nearest;
+        let edges: Vec<Edges> = corners.iter().map(|c| Edges::new(*c)).collect();
+        // D >= epsilon exactly when δ d² / σ >= logit(epsilon); pixels well
+        // below skip the sigmoid (the exact test below still decides).
+        let logit_eps = (params.epsilon / (1.0 - params.epsilon)).ln();
+        let reject_below = params.sigma * (logit_eps - 1e-6 * (1.0 + logit_eps.abs()));
         let bands: Vec<BandOut> = bins
             .par_iter()
             .enumerate()
@@ -190,10 +259,12 @@ impl SoftSilhouette {
                 let rows = BAND.min(h - y0);
                 let mut cov = vec![0.0; rows * w];
                 let mut counts = vec![0u32; rows * w];
-                let mut cand: Vec<Vec<(u32, f64)>> = vec![Vec::new(); rows * w];
+                // Per pixel its top k, kept sorted as candidates arrive (no
+                // per-pixel lists; the same entries and order as sorting).
+                let mut top = vec![(0u32, 0.0f64); rows * w * k];
                 for &f in list {
                     let bx = boxes[f as usize];
-                    let c = corners[f as usize];
+                    let e = &edges[f as usize];
                     let u0 = (bx[0] - 0.5).ceil().max(0.0) as usize;
                     let u1 = ((bx[1] - 0.5).floor().min(w as f64 - 1.0)).max(-1.0);
                     let v0 = ((bx[2] - 0.5).ceil().max(y0 as f64)) as usize;
@@ -203,29 +274,23 @@ impl SoftSilhouette {
                     }
                     for v in v0..=(v1 as usize) {
                         for u in u0..=(u1 as usize) {
-                            let (sd, _) = signed_dist_sq([u as f64 + 0.5, v as f64 + 0.5], c);
+                            let sd = e.signed_dist_sq([u as f64 + 0.5, v as f64 + 0.5]);
+                            if sd < reject_below {
+                                continue;
+                            }
                             let d = sigmoid(sd / params.sigma);
                             if d >= params.epsilon {
-                                cand[(v - y0) * w + u].push((f, d));
+                                let i = (v - y0) * w + u;
+                                insert_top(&mut top[i * k..(i + 1) * k], &mut counts[i], (f, d));
                             }
                         }
                     }
                 }
                 let mut entries = Vec::new();
-                for (i, list) in cand.iter_mut().enumerate() {
-                    // Nearest first; ties by triangle id (deterministic).
-                    // Select the k best before sorting: long lists (several
-                    // overlapping surfaces) need only their top k ordered.
-                    let order =
-                        |a: &(u32, f64), b: &(u32, f64)| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0));
-                    if list.len() > k {
-                        list.select_nth_unstable_by(k - 1, order);
-                        list.truncate(k);
-                    }
-                    list.sort_by(order);
+                for (i, c) in cov.iter_mut().enumerate() {
+                    let list = &top[i * k..i * k + counts[i] as usize];
                     let keep: f64 = list.iter().map(|(_, d)| 1.0 - d).product();
-                    cov[i] = 1.0 - keep;
-                    counts[i] = list.len() as u32;
+                    *c = 1.0 - keep;
                     entries.extend_from_slice(list);
                 }
                 (cov, counts, entries)
