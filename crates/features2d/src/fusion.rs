@@ -231,26 +231,48 @@ fn sym_eigen(a: &Mat<f32>) -> Result<Mat<f32>, Features2dError> {
     Ok(u)
 }
 
-/// Orthonormalises the columns in place (modified Gram–Schmidt).
+/// `a · b` with eight partial sums: vectorisable, and in a fixed order,
+/// so that the same inputs give the same bits on any thread count.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// Orthonormalises the columns in place (modified Gram–Schmidt), on a
+/// contiguous column-major copy so that the inner loops vectorise.
 fn orthonormalize(q: &mut Mat<f32>) {
-    for j in 0..q.ncols() {
+    let (c, l) = (q.nrows(), q.ncols());
+    let mut cols: Vec<f32> = (0..l).flat_map(|j| q.col_as_slice(j).to_vec()).collect();
+    for j in 0..l {
+        let (done, rest) = cols.split_at_mut(j * c);
+        let col = &mut rest[..c];
         for k in 0..j {
-            let dot: f32 = q
-                .col_as_slice(k)
-                .iter()
-                .zip(q.col_as_slice(j))
-                .map(|(a, b)| a * b)
-                .sum();
-            let prev: Vec<f32> = q.col_as_slice(k).to_vec();
-            for (v, p) in q.col_as_slice_mut(j).iter_mut().zip(&prev) {
+            let prev = &done[k * c..(k + 1) * c];
+            let dot = dot(prev, col);
+            for (v, p) in col.iter_mut().zip(prev) {
                 *v -= dot * p;
             }
         }
-        let col = q.col_as_slice_mut(j);
-        let norm = col.iter().map(|v| v * v).sum::<f32>().sqrt();
+        let norm = dot(col, col).sqrt();
         if norm > 0.0 {
             col.iter_mut().for_each(|v| *v /= norm);
         }
+    }
+    for j in 0..l {
+        q.col_as_slice_mut(j)
+            .copy_from_slice(&cols[j * c..(j + 1) * c]);
     }
 }
 
