@@ -101,6 +101,19 @@ pub struct MethodArgs {
     /// Coarse iterations (the paper: 2).
     #[arg(long, default_value_t = 2)]
     pub iterations: usize,
+    /// Re-render and fit again only this many of the most confident
+    /// reference views (one forward pass each); 0: all of them, as in the
+    /// paper.
+    #[arg(long, default_value_t = universal6d_pipeline::REITERATE_VIEWS)]
+    pub reiterate_views: usize,
+    /// Triangles of the refinement's soft-silhouette proxy of the
+    /// reference (0: the full mesh).
+    #[arg(long, default_value_t = universal6d_pipeline::SILHOUETTE_TRIANGLES)]
+    pub silhouette_triangles: usize,
+    /// References with more triangles are simplified to this many on load
+    /// (0: no bound).
+    #[arg(long, default_value_t = universal6d_pipeline::MAX_REFERENCE_TRIANGLES)]
+    pub max_reference_triangles: usize,
     /// Turn off the render-and-compare pose hypotheses.
     #[arg(long)]
     pub no_hypotheses: bool,

@@ -49,6 +49,16 @@ pub struct ColdStartRecord {
     pub reference: f64,
 }
 
+/// The reference an `estimate` used.
+#[derive(Debug, Serialize)]
+pub struct ReferenceRecord {
+    /// Its triangles as used.
+    pub triangles: usize,
+    /// Its triangles as given, when it was simplified to the budget.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub simplified_from: Option<usize>,
+}
+
 /// One estimate, the `estimate` command's output format.
 #[derive(Debug, Serialize)]
 pub struct EstimateRecord {
@@ -82,6 +92,9 @@ pub struct EstimateRecord {
     /// Cold-start costs (`estimate` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cold_start_ms: Option<ColdStartRecord>,
+    /// The reference used (`estimate` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference: Option<ReferenceRecord>,
 }
 
 impl EstimateRecord {
@@ -110,6 +123,7 @@ impl EstimateRecord {
             warnings: e.warnings.iter().map(ToString::to_string).collect(),
             upright_roll_deg: e.upright_roll_deg,
             cold_start_ms: None,
+            reference: None,
         }
     }
 }

@@ -79,6 +79,8 @@ pub(crate) fn estimator(
     config.upright = c.upright;
     config.ransac.seed = m.ransac_seed;
     config.max_depth_m = m.max_depth_m;
+    config.reiterate_views = m.reiterate_views;
+    config.max_reference_triangles = m.max_reference_triangles;
     let ransac = config.ransac;
     let mut b = Estimator::builder().extractor(ex.clone()).config(config);
     match m.solver {
@@ -294,6 +296,7 @@ pub(crate) fn refinement(m: &MethodArgs) -> Result<Option<Refinement>, CliError>
                 Align::Lifted2d => AlignSource::Lifted2d,
                 Align::None => AlignSource::None,
             };
+            setup.config.silhouette_triangles = m.silhouette_triangles;
             Refinement::adam(setup).map(Some)
         }
     }
@@ -415,7 +418,8 @@ pub(crate) fn rows(
     let mut post: Vec<(String, Refinement)> = Vec::new();
     if table.ablation || table.refine_ablation {
         post.push((format!("{base} + scaled ICP"), Refinement::icp()));
-        let full = RefinementSetup::default();
+        let mut full = RefinementSetup::default();
+        full.config.silhouette_triangles = m.silhouette_triangles;
         let mut no_align = full.clone();
         no_align.align = AlignSource::None;
         post.push((

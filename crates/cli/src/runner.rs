@@ -13,7 +13,8 @@ use universal6d_pipeline::{ForwardUnit, PoseEstimate, UNIT_INPUT_PX};
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
 use crate::records::{
-    ColdStartRecord, EstimateRecord, GtRecord, check_writable, file_stem, write_json,
+    ColdStartRecord, EstimateRecord, GtRecord, ReferenceRecord, check_writable, file_stem,
+    write_json,
 };
 use crate::{CliError, MethodArgs, RefinerChoice, TableArgs, overlay};
 
@@ -201,6 +202,12 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
                     .reference(mesh, job.category.clone())
                     .map_err(|e| CliError(format!("{}: {e}", job.reference.display())))?;
                 reference_ms = Some(ms_since(t));
+                if let Some(n) = model.simplified_from {
+                    step(&format!(
+                        "reference simplified from {n} to {} triangles (the budget; --max-reference-triangles)",
+                        model.mesh.triangles.len()
+                    ));
+                }
                 references.push((key.0, key.1, model));
                 references.len() - 1
             }
@@ -230,6 +237,10 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
         record.cold_start_ms = Some(ColdStartRecord {
             model_load: model_load_ms.take().unwrap_or(0.0),
             reference: reference_ms.unwrap_or(0.0),
+        });
+        record.reference = Some(ReferenceRecord {
+            triangles: references[r].2.mesh.triangles.len(),
+            simplified_from: references[r].2.simplified_from,
         });
         write_json(&job.output, &record)?;
         step(&format!(

@@ -39,6 +39,9 @@ pub struct ReferenceModel {
     pub extractor: String,
     /// What is suspicious about the mesh; copied into every estimate.
     pub warnings: Vec<Warning>,
+    /// Triangles of the mesh as given, when it was simplified to
+    /// [`EstimatorConfig::max_reference_triangles`] (`mesh` has the rest).
+    pub simplified_from: Option<usize>,
     views: Vec<(ViewPlan, Rendering, FeatureMap)>,
     /// The views as the hypothesis scorer reads them.
     field: Vec<FieldView>,
@@ -552,6 +555,26 @@ fn most_confident(views: &[Option<ViewPose>]) -> Option<(usize, &ViewPose)> {
         })
 }
 
+/// Which views to re-render and fit again: the `n` most confident (ties
+/// to the lower index); every view for `n = 0`.
+fn reiterated(views: &[Option<ViewPose>], n: usize) -> Vec<bool> {
+    if n == 0 || n >= views.len() {
+        return vec![true; views.len()];
+    }
+    let mut order: Vec<usize> = (0..views.len()).filter(|&i| views[i].is_some()).collect();
+    let conf = |i: usize| {
+        views[i]
+            .as_ref()
+            .map_or(f32::NEG_INFINITY, |v| v.confidence)
+    };
+    order.sort_by(|&a, &b| conf(b).total_cmp(&conf(a)).then(a.cmp(&b)));
+    let mut keep = vec![false; views.len()];
+    for &i in order.iter().take(n) {
+        keep[i] = true;
+    }
+    keep
+}
+
 /// The first hypothesis with the highest score (ties to the lower index).
 fn argmax(scored: &[Hypothesis]) -> Option<usize> {
     scored
@@ -722,9 +745,11 @@ impl Estimator {
             .collect()
     }
 
-    /// Precomputes a reference model: normalises the mesh to the NOCS frame
-    /// (centred on its box, unit diagonal; the refinement's tolerances
-    /// assume it), then renders and extracts the canonical views. The model
+    /// Precomputes a reference model: simplifies a mesh of more than
+    /// [`EstimatorConfig::max_reference_triangles`] triangles to that
+    /// budget ([`ReferenceModel::simplified_from`] says so), normalises it to
+    /// the NOCS frame (centred on its box, unit diagonal; the refinement's
+    /// tolerances assume it), then renders and extracts the canonical views. The model
     /// records the backends that built it; estimating with another
     /// estimator's model is an error.
     ///
@@ -736,6 +761,17 @@ impl Estimator {
         mesh: Mesh,
         category: Category,
     ) -> Result<ReferenceModel, PipelineError> {
+        let budget = self.config.max_reference_triangles;
+        let (mesh, simplified_from) = if budget > 0 && mesh.triangles.len() > budget {
+            mesh.validate()?;
+            let n = mesh.triangles.len();
+            (
+                universal6d_render::lod::simplified_mesh(&mesh, budget),
+                Some(n),
+            )
+        } else {
+            (mesh, None)
+        };
         let (mesh, normalization) = mesh.normalized()?;
         let warnings = reference_warnings(&mesh);
         let plans = canonical_views(
@@ -768,6 +804,7 @@ impl Estimator {
             normalization,
             extractor: self.feature_name(),
             warnings,
+            simplified_from,
             views,
             field,
         })
@@ -1060,8 +1097,9 @@ impl Estimator {
         for it in 1..self.config.iterations {
             let t = Instant::now();
             let mut renders: Vec<(usize, Rendering)> = Vec::new();
+            let again = reiterated(&current, self.config.reiterate_views);
             for (vi, c) in current.iter().enumerate() {
-                if let Some(c) = c {
+                if let (true, Some(c)) = (again[vi], c) {
                     let r = self
                         .renderer
                         .render(&reference.mesh, &c.pose, &target.intrinsics)?;
@@ -1232,4 +1270,28 @@ impl Estimator {
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn view(confidence: f32) -> Option<ViewPose> {
+        Some(ViewPose {
+            pose: Sim3::identity(),
+            confidence,
+            correspondences: 10,
+            inliers: 5,
+        })
+    }
+
+    #[test]
+    fn the_most_confident_views_are_reiterated() {
+        let views = vec![view(0.5), None, view(0.7), view(0.5), view(0.2)];
+        assert_eq!(reiterated(&views, 2), vec![true, false, true, false, false]);
+        // Ties go to the lower index; views without a pose never count.
+        assert_eq!(reiterated(&views, 3), vec![true, false, true, true, false]);
+        assert_eq!(reiterated(&views, 0), vec![true; 5]);
+        assert_eq!(reiterated(&views, 9), vec![true; 5]);
+    }
 }

@@ -237,3 +237,73 @@ fn the_solver_and_the_refiner_are_chosen_in_the_builder() {
         );
     }
 }
+
+/// A dense copy of a mesh: every triangle split into `n * n` (midpoint
+/// grid), the same surface with `n²` times the triangles.
+fn densified(mesh: &universal6d_pipeline::Mesh, n: u32) -> universal6d_pipeline::Mesh {
+    let mut positions = Vec::new();
+    let mut triangles = Vec::new();
+    for t in &mesh.triangles {
+        let [a, b, c] = t.map(|i| mesh.positions[i as usize].coords);
+        let base = positions.len() as u32;
+        // Grid points p(i, j) = a + (b - a) i / n + (c - a) j / n, i + j <= n.
+        let mut id = std::collections::HashMap::new();
+        for i in 0..=n {
+            for j in 0..=(n - i) {
+                id.insert((i, j), base + id.len() as u32);
+                let (u, v) = (i as f32 / n as f32, j as f32 / n as f32);
+                positions.push(nalgebra::Point3::from(a + (b - a) * u + (c - a) * v));
+            }
+        }
+        for i in 0..n {
+            for j in 0..(n - i) {
+                triangles.push([id[&(i, j)], id[&(i + 1, j)], id[&(i, j + 1)]]);
+                if i + j + 1 < n {
+                    triangles.push([id[&(i + 1, j)], id[&(i + 1, j + 1)], id[&(i, j + 1)]]);
+                }
+            }
+        }
+    }
+    universal6d_pipeline::Mesh::new(positions, triangles).unwrap()
+}
+
+#[test]
+fn a_dense_reference_is_simplified_to_the_budget_and_still_estimated() {
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[0];
+    let mesh = reference_instance(&o.category, 0).unwrap();
+    let dense = densified(&mesh, 4);
+    assert_eq!(dense.triangles.len(), 16 * mesh.triangles.len());
+    let mut config = EstimatorConfig::default();
+    config.hypotheses = HypothesisConfig::OFF;
+    config.max_reference_triangles = 3_000;
+    assert!(mesh.triangles.len() <= 3_000);
+    let est = Estimator::builder()
+        .extractor(Arc::new(DenseDescriptor::default()))
+        .config(config)
+        .build()
+        .unwrap();
+    let r = est.reference(dense.clone(), o.category.clone()).unwrap();
+    assert_eq!(r.simplified_from, Some(dense.triangles.len()));
+    assert!(
+        r.mesh.triangles.len() <= 3_000,
+        "{}",
+        r.mesh.triangles.len()
+    );
+    assert!(
+        r.mesh.triangles.len() >= 1_500,
+        "{}",
+        r.mesh.triangles.len()
+    );
+    // The simplified mesh keeps the shape: the same box (after normalising
+    // both) within 2 % of the diagonal.
+    let (full, _) = dense.normalized().unwrap();
+    let (a, b) = (full.aabb().unwrap(), r.mesh.aabb().unwrap());
+    assert!((a.max - b.max).norm() < 0.02 && (a.min - b.min).norm() < 0.02);
+    let e = est.estimate(&scene.frame, &o.mask, &r).unwrap();
+    assert!((e.pose.translation - o.pose.translation).norm() < 0.05);
+    // Within the budget, the mesh is used as given.
+    let r = est.reference(mesh.clone(), o.category.clone()).unwrap();
+    assert_eq!(r.simplified_from, None);
+    assert_eq!(r.mesh.triangles.len(), mesh.triangles.len());
+}

@@ -136,6 +136,9 @@ impl Default for LossWeights {
     }
 }
 
+/// The default [`RefineConfig::silhouette_triangles`].
+pub const SILHOUETTE_TRIANGLES: usize = 400;
+
 /// Settings of the refinement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
@@ -166,6 +169,12 @@ pub struct RefineConfig {
     pub plateau: f64,
     /// Window of the plateau test.
     pub patience: usize,
+    /// Most triangles of the mask term's mesh: the soft silhouette is drawn
+    /// with the reference simplified to this budget over the same vertices
+    /// (`universal6d_render::lod`, at most 1 % of its size off), since only
+    /// its outline matters there; the other terms use every vertex. 0: the
+    /// full mesh. Not in the paper.
+    pub silhouette_triangles: usize,
     /// Soft silhouette of the mask term. Its `k_nearest` and `epsilon`
     /// truncate the aggregation for speed; the analytic gradient is exact
     /// for the truncated function up to those dropped contributions (about
@@ -189,6 +198,7 @@ impl Default for RefineConfig {
             use_align: true,
             plateau: 1e-4,
             patience: 15,
+            silhouette_triangles: SILHOUETTE_TRIANGLES,
             silhouette: SoftSilhouetteParams::new(1.0, 8, 1e-4),
         }
     }

@@ -4,6 +4,7 @@
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 use universal6d_core::{Intrinsics, Mask, Mesh, RgbdFrame, Sim3};
 use universal6d_features3d::{PointFeatures, PointIndex};
+use universal6d_render::lod::simplified_triangles;
 use universal6d_render::{CpuRasterizer, SoftSilhouetteParams, crop_intrinsics};
 
 use crate::losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
@@ -242,6 +243,8 @@ impl LossTerms {
 pub struct Problem {
     rest: Vec<Point3<f64>>,
     tris: Vec<[u32; 3]>,
+    /// The mask term's triangles ([`RefineConfig::silhouette_triangles`]).
+    silhouette_tris: Vec<[u32; 3]>,
     topology: Topology,
     base: Matrix3<f64>,
     base_rotation: Rotation3<f64>,
@@ -310,6 +313,16 @@ impl Problem {
             index: PointIndex::new(&kept),
             rest,
             tris: mesh.triangles.clone(),
+            silhouette_tris: if config.silhouette_triangles == 0 {
+                mesh.triangles.clone()
+            } else {
+                simplified_triangles(
+                    &mesh.positions,
+                    &mesh.triangles,
+                    config.silhouette_triangles,
+                    0.01,
+                )
+            },
             base,
             base_rotation: coarse.rotation,
             t0,
@@ -442,7 +455,7 @@ impl Problem {
         if w8.mask > 0.0 {
             let (v, g) = mask_loss(
                 &p,
-                &self.tris,
+                &self.silhouette_tris,
                 &self.k,
                 &self.mask,
                 &self.ignore,

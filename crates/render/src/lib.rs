@@ -18,6 +18,8 @@
 //! * [`SoftSilhouette`] — the differentiable soft silhouette (SoftRas-style
 //!   sigmoid of the signed squared distance to the nearest projected
 //!   triangles) and its gradient with respect to every projected vertex.
+//! * [`lod`] — meshes simplified to a triangle budget (meshoptimizer): the
+//!   references' bound on load, and the silhouette's proxy in the refinement.
 //!
 //! ## Example
 //!
@@ -41,6 +43,7 @@
 
 mod cpu;
 mod error;
+pub mod lod;
 mod rendering;
 mod soft;
 #[cfg(any(test, feature = "test-utils"))]
