@@ -126,7 +126,10 @@ fn jobs(a: &EstimateInputs, frame: &RgbdFrame, max_depth_m: f64) -> Result<Vec<J
             Some(id) if n > 1 => a.output.join(format!("{id}.json")),
             _ => a.output.clone(),
         };
-        check_writable(&output)?;
+        if n > 1 {
+            // A single output was checked before the frame was read.
+            check_writable(&output)?;
+        }
         out.push(Job {
             id: *id,
             mask,

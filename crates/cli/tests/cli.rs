@@ -16,6 +16,21 @@ fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
+/// `estimate` on the sample frame: its colour, depth, mask and intrinsics.
+fn estimate_on_the_sample(data: &std::path::Path) -> Command {
+    let p = |s: &str| data.join(format!("nocs/real_train/scene_1/0000_{s}"));
+    let mut c = cli();
+    c.arg("estimate")
+        .arg("--color")
+        .arg(p("color.png"))
+        .arg("--depth")
+        .arg(p("depth.png"))
+        .arg("--mask")
+        .arg(p("mask.png"))
+        .args(["--intrinsics", "591.0125,590.16775,322.525,244.11084"]);
+    c
+}
+
 #[test]
 fn eval_nocs_writes_the_table_and_per_object_files() {
     let data = require_data!();
@@ -86,20 +101,8 @@ fn estimate_writes_one_json() {
         .and_then(|l| l.split_whitespace().next())
         .unwrap()
         .to_string();
-    let o = cli()
-        .arg("estimate")
-        .arg("--color")
-        .arg(p("color.png"))
-        .arg("--depth")
-        .arg(p("depth.png"))
-        .arg("--mask")
-        .arg(p("mask.png"))
-        .args([
-            "--mask-id",
-            &mug_id,
-            "--intrinsics",
-            "591.0125,590.16775,322.525,244.11084",
-        ])
+    let o = estimate_on_the_sample(&data)
+        .args(["--mask-id", &mug_id])
         .arg("--reference")
         .arg(data.join("reference/wild6d/mug.obj"))
         .args(["--category", "mug", "--features", "descriptor", "--output"])
@@ -153,15 +156,7 @@ fn estimate_takes_several_objects_in_one_process() {
     };
     assert_eq!((class("1").as_str(), class("2").as_str()), ("6", "2"));
     let run = |extra: &[&str], refs: &[&str]| {
-        let mut c = cli();
-        c.arg("estimate")
-            .arg("--color")
-            .arg(p("color.png"))
-            .arg("--depth")
-            .arg(p("depth.png"))
-            .arg("--mask")
-            .arg(p("mask.png"))
-            .args(["--intrinsics", "591.0125,590.16775,322.525,244.11084"]);
+        let mut c = estimate_on_the_sample(&data);
         for r in refs {
             c.arg("--reference")
                 .arg(data.join(format!("reference/wild6d/{r}.obj")));

@@ -114,7 +114,7 @@ impl Estimator {
         for _ in 0..samples {
             let t = Instant::now();
             self.extract(&[(&image, None)])?;
-            times.push(t.elapsed().as_secs_f64() * 1e3);
+            times.push(crate::estimator::ms(t));
         }
         times.sort_by(f64::total_cmp);
         Ok(ForwardUnit {

@@ -11,8 +11,7 @@ use universal6d_core::Mesh;
 /// `max_triangles`, moving the surface by at most `max_error` of the mesh's
 /// extent (meshoptimizer stops at whichever bound it meets first), as
 /// triples of the same vertex indices. Vertices at the same position are
-/// welded first; when the mesh's topology stops the simplifier short of
-/// the budget, its sloppy variant (which ignores topology) is used. The input triangles when they are
+/// welded first (loaders split them at normal and texture seams). The input triangles when they are
 /// within the budget, or when simplification would leave none.
 ///
 /// ```
@@ -41,6 +40,20 @@ pub fn simplified_triangles(
     max_triangles: usize,
     max_error: f32,
 ) -> Vec<[u32; 3]> {
+    simplify(positions, triangles, max_triangles, max_error, false)
+}
+
+/// [`simplified_triangles`]; with `sloppy_fallback`, a result still over
+/// the budget (the mesh's topology, open borders or non-manifold edges,
+/// stopped the simplifier short) is replaced by meshoptimizer's sloppy
+/// simplifier, which ignores topology.
+fn simplify(
+    positions: &[nalgebra::Point3<f32>],
+    triangles: &[[u32; 3]],
+    max_triangles: usize,
+    max_error: f32,
+    sloppy_fallback: bool,
+) -> Vec<[u32; 3]> {
     if triangles.len() <= max_triangles
         || positions.is_empty()
         || triangles
@@ -50,13 +63,16 @@ pub fn simplified_triangles(
     {
         return triangles.to_vec();
     }
-    let flat: Vec<f32> = positions.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
-    let bytes: Vec<u8> = flat.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let bytes: Vec<u8> = positions
+        .iter()
+        .flat_map(|p| [p.x, p.y, p.z])
+        .flat_map(f32::to_le_bytes)
+        .collect();
     let Ok(adapter) = meshopt::VertexDataAdapter::new(&bytes, 12, 0) else {
         return triangles.to_vec();
     };
-    // Weld vertices at the same position (loaders split them at normal and
-    // texture seams), so that seams are not borders the simplifier must keep.
+    // Weld vertices at the same position, so that seams are not borders the
+    // simplifier must keep.
     let mut first: std::collections::HashMap<[u32; 3], u32> = std::collections::HashMap::new();
     let welded: Vec<u32> = positions
         .iter()
@@ -81,9 +97,7 @@ pub fn simplified_triangles(
         meshopt::SimplifyOptions::None,
         None,
     );
-    if out.len() > target {
-        // Topology (open borders, non-manifold edges) stopped it short:
-        // the sloppy simplifier ignores topology.
+    if sloppy_fallback && out.len() > target {
         out = meshopt::simplify_sloppy(&indices, &adapter, target, max_error, None);
     }
     let out: Vec<[u32; 3]> = out.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
@@ -95,7 +109,8 @@ pub fn simplified_triangles(
 }
 
 /// `mesh` with at most `max_triangles` triangles: simplified (any error,
-/// the budget decides) when it has more, then compacted to the vertices
+/// the budget decides; the sloppy simplifier when the mesh's topology stops
+/// the edge collapses short of it) when it has more, then compacted to the vertices
 /// its triangles use, their normals, texture coordinates and colours
 /// carried along. Returns the mesh unchanged when it is within the budget.
 ///
@@ -127,7 +142,7 @@ pub fn simplified_mesh(mesh: &Mesh, max_triangles: usize) -> Mesh {
     if mesh.triangles.len() <= max_triangles {
         return mesh.clone();
     }
-    let tris = simplified_triangles(&mesh.positions, &mesh.triangles, max_triangles, 1.0);
+    let tris = simplify(&mesh.positions, &mesh.triangles, max_triangles, 1.0, true);
     // Keep the used vertices in their original order.
     let mut remap = vec![u32::MAX; mesh.positions.len()];
     for &i in tris.iter().flatten() {

@@ -77,8 +77,9 @@ fn sigmoid(x: f64) -> f64 {
     }
 }
 
-/// A projected triangle's edges, precomputed once for the forward pass:
-/// per edge its start `a`, direction `b − a` and squared length.
+/// A projected triangle's edges (precomputed once per triangle in the
+/// forward pass): per edge its start `a`, direction `b − a` and squared
+/// length.
 struct Edges {
     a: [[f64; 2]; 3],
     ab: [[f64; 2]; 3],
@@ -100,9 +101,11 @@ impl Edges {
         e
     }
 
-    /// The value of [`signed_dist_sq`] at `p`, with the same arithmetic.
-    fn signed_dist_sq(&self, p: [f64; 2]) -> f64 {
-        let mut best = f64::INFINITY;
+    /// The nearest edge to `p`: its squared distance, index, the
+    /// parameter `s` of the closest point `a + s (b − a)` and the residual
+    /// `p − (a + s (b − a))` (the first edge on ties).
+    fn nearest(&self, p: [f64; 2]) -> (f64, usize, f64, [f64; 2]) {
+        let mut best = (f64::INFINITY, 0usize, 0.0f64, [0.0f64; 2]);
         for e in 0..3 {
             let (a, ab, len2) = (self.a[e], self.ab[e], self.len2[e]);
             let s = if len2 > 0.0 {
@@ -111,16 +114,45 @@ impl Edges {
                 0.0
             };
             let r = [p[0] - (a[0] + s * ab[0]), p[1] - (a[1] + s * ab[1])];
-            best = best.min(r[0] * r[0] + r[1] * r[1]);
+            let d2 = r[0] * r[0] + r[1] * r[1];
+            if d2 < best.0 {
+                best = (d2, e, s, r);
+            }
         }
-        // The edge functions of signed_dist_sq: (b − a) × (p − a).
+        best
+    }
+
+    /// Whether `p` is inside (or on) the triangle, of either winding: the
+    /// edge functions `(b − a) × (p − a)` share a sign.
+    fn inside(&self, p: [f64; 2]) -> bool {
         let w: [f64; 3] = std::array::from_fn(|e| {
             let (a, ab) = (self.a[e], self.ab[e]);
             ab[0] * (p[1] - a[1]) - ab[1] * (p[0] - a[0])
         });
-        let inside = (w[0] >= 0.0 && w[1] >= 0.0 && w[2] >= 0.0)
-            || (w[0] <= 0.0 && w[1] <= 0.0 && w[2] <= 0.0);
-        if inside { best } else { -best }
+        (w[0] >= 0.0 && w[1] >= 0.0 && w[2] >= 0.0) || (w[0] <= 0.0 && w[1] <= 0.0 && w[2] <= 0.0)
+    }
+
+    /// Signed squared distance from `p` (`δ · d²`, positive inside).
+    fn signed_dist_sq(&self, p: [f64; 2]) -> f64 {
+        let d2 = self.nearest(p).0;
+        if self.inside(p) { d2 } else { -d2 }
+    }
+
+    /// [`Edges::signed_dist_sq`] and its gradient with respect to the three
+    /// corners.
+    fn signed_dist_sq_grad(&self, p: [f64; 2]) -> (f64, [[f64; 2]; 3]) {
+        let (d2, e, s, r) = self.nearest(p);
+        let sign = if self.inside(p) { 1.0 } else { -1.0 };
+        // d² = |p − (a + s (b − a))|²; at the optimal s (interior or clamped)
+        // the derivative with respect to s vanishes or s is constant, so
+        // ∂d²/∂a = −2 (1 − s) r and ∂d²/∂b = −2 s r.
+        let mut g = [[0.0; 2]; 3];
+        let (ia, ib) = (e, (e + 1) % 3);
+        for k in 0..2 {
+            g[ia][k] = -2.0 * (1.0 - s) * r[k] * sign;
+            g[ib][k] = -2.0 * s * r[k] * sign;
+        }
+        (sign * d2, g)
     }
 }
 
@@ -139,45 +171,6 @@ fn insert_top(top: &mut [(u32, f64)], count: &mut u32, cand: (u32, f64)) {
     top.copy_within(pos..end, pos + 1);
     top[pos] = cand;
     *count = (n + 1).min(k) as u32;
-}
-
-/// Signed squared distance from `p` to a triangle and its gradient with
-/// respect to the three corners (`δ · d²`, positive inside).
-fn signed_dist_sq(p: [f64; 2], t: [[f64; 2]; 3]) -> (f64, [[f64; 2]; 3]) {
-    let mut best = (f64::INFINITY, 0usize, 0.0f64, [0.0f64; 2]);
-    for e in 0..3 {
-        let (a, b) = (t[e], t[(e + 1) % 3]);
-        let ab = [b[0] - a[0], b[1] - a[1]];
-        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-        let s = if len2 > 0.0 {
-            (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let c = [a[0] + s * ab[0], a[1] + s * ab[1]];
-        let r = [p[0] - c[0], p[1] - c[1]];
-        let d2 = r[0] * r[0] + r[1] * r[1];
-        if d2 < best.0 {
-            best = (d2, e, s, r);
-        }
-    }
-    let (d2, e, s, r) = best;
-    let cross =
-        |a: [f64; 2], b: [f64; 2]| (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]);
-    let w = [cross(t[0], t[1]), cross(t[1], t[2]), cross(t[2], t[0])];
-    let inside =
-        (w[0] >= 0.0 && w[1] >= 0.0 && w[2] >= 0.0) || (w[0] <= 0.0 && w[1] <= 0.0 && w[2] <= 0.0);
-    let sign = if inside { 1.0 } else { -1.0 };
-    // d² = |p − (a + s (b − a))|²; at the optimal s (interior or clamped) the
-    // derivative with respect to s vanishes or s is constant, so
-    // ∂d²/∂a = −2 (1 − s) r and ∂d²/∂b = −2 s r.
-    let mut g = [[0.0; 2]; 3];
-    let (ia, ib) = (e, (e + 1) % 3);
-    for k in 0..2 {
-        g[ia][k] = -2.0 * (1.0 - s) * r[k] * sign;
-        g[ib][k] = -2.0 * s * r[k] * sign;
-    }
-    (sign * d2, g)
 }
 
 impl SoftSilhouette {
@@ -441,7 +434,7 @@ impl SoftSilhouette {
                         "triangle {f} indexes past verts"
                     )));
                 };
-                let (_, gd) = signed_dist_sq(px, [v0, v1, v2]);
+                let (_, gd) = Edges::new([v0, v1, v2]).signed_dist_sq_grad(px);
                 let scale = g * others * d * (1.0 - d) / self.params.sigma;
                 for (c, &vi) in tri.iter().enumerate() {
                     if let Some(gv) = grad.get_mut(vi as usize) {
