@@ -4,6 +4,8 @@
 //!   rotation, translation, scale, extents, confidence, timings);
 //! * `universal6d eval nocs`: every object of a NOCS/REAL275 split, with a
 //!   progress line and the Table-1 summary (trivial baseline first);
+//! * `universal6d eval merge DIR...`: the tables of output folders (the
+//!   shards of a run split with `--shard i/n`), recomputed from the files;
 //! * `universal6d bench synthetic`: generated scenes, the same table plus
 //!   time per object; `--ablation` adds the rows of the paper's Table 3
 //!   (1 vs 2 iterations, hypotheses, scaled ICP, refinement without `L_g`,
@@ -195,6 +197,14 @@ pub struct TableArgs {
     /// Print each object's errors (main row) after the table.
     #[arg(long)]
     pub per_object: bool,
+    /// Evaluate only shard `i` of `n` of the objects (a fixed hash of the
+    /// object id), for runs split across processes or machines; needs
+    /// `--output`, and `universal6d eval merge` combines the folders.
+    /// `auto` takes it from a Slurm job array (`SLURM_ARRAY_TASK_ID`,
+    /// `SLURM_ARRAY_TASK_COUNT`); `auto/N` from a Kubernetes Indexed Job
+    /// (`JOB_COMPLETION_INDEX`, with N the Job's completions).
+    #[arg(long, value_name = "i/n|auto|auto/N")]
+    pub shard: Option<String>,
     /// Perturb every frame, a comma-separated list printing one table per
     /// item and a row per item: `none`, `roll=DEG` (camera rolled, exact
     /// ray remap, ground truth rotated with it), `scale=F` (downsampled by F,
@@ -250,6 +260,15 @@ struct EstimateArgs {
 enum EvalCommand {
     /// A NOCS-layout split (REAL275, CAMERA25).
     Nocs(EvalNocsArgs),
+    /// The tables of output folders (`--output` of `eval nocs` or `bench
+    /// synthetic`, e.g. one per `--shard`), recomputed from their files;
+    /// objects missing from every folder, or in several, are listed (and
+    /// make the exit code 2).
+    Merge {
+        /// Output folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -335,6 +354,7 @@ fn main() -> ExitCode {
         Command::Eval(EvalCommand::Nocs(a)) => {
             runner::eval_nocs(&a.root, &a.split, &a.reference_dir, &a.method, &a.table)
         }
+        Command::Eval(EvalCommand::Merge { dirs }) => runner::eval_merge(&dirs),
         Command::Bench(BenchCommand::Synthetic(a)) => runner::bench_synthetic(
             a.seed,
             a.scenes,

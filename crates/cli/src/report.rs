@@ -3,7 +3,10 @@
 use std::io::{IsTerminal, Write};
 use std::time::Instant;
 
-use universal6d_eval::{AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, IouMode, ObjectResult};
+use universal6d_eval::records::TimingsRecord;
+use universal6d_eval::{
+    AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, IouMode, Merged, ObjectResult,
+};
 use universal6d_pipeline::{ForwardUnit, STAGES, Timings, UNIT_INPUT_PX, stage_ms};
 
 use crate::rows::{Row, Tally};
@@ -131,21 +134,33 @@ pub(crate) fn summary(
 /// The mean time per object of each stage, in milliseconds and in units of
 /// one forward (`unit`), as a table.
 pub(crate) fn stage_table(label: &str, timings: &[Timings], unit: &ForwardUnit) -> String {
-    let n = timings.len().max(1) as f64;
-    let mut mean = [0.0; 8];
-    for t in timings {
-        for (m, v) in mean.iter_mut().zip(stage_ms(t)) {
-            *m += v / n;
+    let per_object: Vec<([f64; 8], f64)> = timings.iter().map(|t| (stage_ms(t), unit.ms)).collect();
+    stage_rows(
+        &format!(
+            "{label}, {} objects; units: forwards of {} at {UNIT_INPUT_PX} px, {:.1} ms each",
+            timings.len(),
+            unit.backend,
+            unit.ms
+        ),
+        &per_object,
+    )
+}
+
+/// The stage table of objects timed against possibly different units:
+/// each object's stage times (see [`stage_ms`]) and the milliseconds of one
+/// forward in the run that timed it.
+pub(crate) fn stage_rows(what: &str, per_object: &[([f64; 8], f64)]) -> String {
+    let n = per_object.len().max(1) as f64;
+    let (mut ms, mut units) = ([0.0; 8], [0.0; 8]);
+    for (stages, unit_ms) in per_object {
+        for (k, v) in stages.iter().enumerate() {
+            ms[k] += v / n;
+            units[k] += v / unit_ms / n;
         }
     }
-    let mut s = format!(
-        "\ntime per object ({label}, {} objects; units: forwards of {} at {UNIT_INPUT_PX} px, {:.1} ms each):\n| stage | ms | units |\n|---|---|---|\n",
-        timings.len(),
-        unit.backend,
-        unit.ms
-    );
-    for (name, ms) in STAGES.iter().zip(mean) {
-        s += &format!("| {name} | {ms:.0} | {:.2} |\n", unit.units(ms));
+    let mut s = format!("\ntime per object ({what}):\n| stage | ms | units |\n|---|---|---|\n");
+    for ((name, ms), u) in STAGES.iter().zip(ms).zip(units) {
+        s += &format!("| {name} | {ms:.0} | {u:.2} |\n");
     }
     s
 }
@@ -154,25 +169,36 @@ pub(crate) fn stage_table(label: &str, timings: &[Timings], unit: &ForwardUnit) 
 /// pooled over the perturbations.
 pub(crate) fn perturbation_summary(ev: &Evaluation<'_>) -> String {
     let main = &ev.rows[ev.main_row];
+    let per: Vec<(String, &[ObjectResult], &[ObjectResult])> = ev
+        .perturbations
+        .iter()
+        .enumerate()
+        .map(|(p, pert)| {
+            let m: &[ObjectResult] = &main.tally(p).unwrap_or(EMPTY).results;
+            (pert.to_string(), ev.baseline[p].as_slice(), m)
+        })
+        .collect();
+    perturbation_rows(&main.label, &per)
+}
+
+/// The per-perturbation rows of `method`: per perturbation its name, the
+/// baseline's results and the method's.
+pub(crate) fn perturbation_rows(
+    method: &str,
+    per: &[(String, &[ObjectResult], &[ObjectResult])],
+) -> String {
     let mut s = format!(
-        "\nper perturbation ({}; baseline first):\n{}",
-        main.label,
+        "\nper perturbation ({method}; baseline first):\n{}",
         table_header("perturbation", &[])
     );
     let (mut all_b, mut all_m) = (Vec::new(), Vec::new());
-    for (p, pert) in ev.perturbations.iter().enumerate() {
-        let b = &ev.baseline[p];
-        let m = &main.tally(p).unwrap_or(EMPTY).results;
+    for (pert, b, m) in per {
         s += &fmt_row(
             &format!("{pert}, trivial baseline"),
             &AccuracyTable::new(b, IouMode::Corrected),
             "",
         );
-        s += &fmt_row(
-            &format!("{pert}"),
-            &AccuracyTable::new(m, IouMode::Corrected),
-            "",
-        );
+        s += &fmt_row(pert, &AccuracyTable::new(m, IouMode::Corrected), "");
         all_b.extend(b.iter().cloned());
         all_m.extend(m.iter().cloned());
     }
@@ -191,6 +217,135 @@ pub(crate) fn perturbation_summary(ev: &Evaluation<'_>) -> String {
         AccuracyTable::new(&all_m, IouMode::Corrected).to_markdown("category")
     );
     s
+}
+
+/// The tables of merged output folders: per perturbation, the baseline
+/// and the method with their per-category tables; then the
+/// per-perturbation rows (when there are several); then the sources (the
+/// folders and shards), the missing and duplicated objects, and the time
+/// per object last (from the files: each
+/// object in units of the forward timed by the run that wrote it).
+pub(crate) fn merged_summary(merged: &[Merged]) -> String {
+    let mut s = String::new();
+    for m in merged {
+        s += &format!(
+            "{}, {} objects, {}\n\n",
+            m.run.dataset,
+            m.ids.len(),
+            m.perturbation,
+        );
+        s += &table_header("method", &["failed", "missing"]);
+        s += &fmt_row(
+            "trivial baseline",
+            &AccuracyTable::new(&m.baseline, IouMode::Corrected),
+            " | |",
+        );
+        s += &fmt_row(
+            &m.run.method,
+            &AccuracyTable::new(&m.results, IouMode::Corrected),
+            &format!(" {} | {} |", m.failures, m.missing.len()),
+        );
+        s += &format!(
+            "\n(mean over categories; {}; flip: rotation error above {FLIP_DEG}°; mug handle°: median full rotation error of mugs whose handle is visible; missing objects count as misses)\n",
+            IouMode::Corrected
+        );
+        s += &format!(
+            "\ntrivial baseline per category:\n{}\n{} per category:\n{}\n",
+            AccuracyTable::new(&m.baseline, IouMode::Corrected).to_markdown("category"),
+            m.run.method,
+            AccuracyTable::new(&m.results, IouMode::Corrected).to_markdown("category")
+        );
+    }
+    if merged.len() > 1 {
+        let per: Vec<(String, &[ObjectResult], &[ObjectResult])> = merged
+            .iter()
+            .map(|m| {
+                (
+                    m.perturbation.clone(),
+                    m.baseline.as_slice(),
+                    m.results.as_slice(),
+                )
+            })
+            .collect();
+        s += &perturbation_rows(&merged[0].run.method, &per);
+    }
+    s += "\nsources:\n";
+    for m in merged {
+        s += &format!(
+            "  {}: {} folder{} (shards {}): {}\n",
+            m.perturbation,
+            m.folders.len(),
+            if m.folders.len() == 1 { "" } else { "s" },
+            m.shards.join(", "),
+            m.folders
+                .iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    for m in merged {
+        let shown = |ids: &[String]| {
+            let mut t = ids.iter().take(10).cloned().collect::<Vec<_>>().join(", ");
+            if ids.len() > 10 {
+                t += &format!(", ... ({} more)", ids.len() - 10);
+            }
+            t
+        };
+        if !m.missing.is_empty() {
+            s += &format!(
+                "\n{}: {} object(s) have no estimate file in any folder (a shard not run, or not finished): {}\n",
+                m.perturbation,
+                m.missing.len(),
+                shown(&m.missing)
+            );
+        }
+        if !m.duplicates.is_empty() {
+            let ids: Vec<String> = m.duplicates.iter().map(|(id, _)| id.clone()).collect();
+            let (id, dirs) = &m.duplicates[0];
+            s += &format!(
+                "\n{}: {} object(s) have an estimate in more than one folder (the first folder's is used; e.g. {id} in {}): {}\n",
+                m.perturbation,
+                ids.len(),
+                dirs.iter()
+                    .map(|d| d.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(" and "),
+                shown(&ids)
+            );
+        }
+    }
+    for m in merged {
+        let per_object: Vec<([f64; 8], f64)> = m
+            .timings
+            .iter()
+            .map(|(t, unit_ms)| (stage_ms(&timings(t)), *unit_ms))
+            .collect();
+        s += &stage_rows(
+            &format!(
+                "{}, {}, {} objects; units: forwards of {} at {UNIT_INPUT_PX} px, each object in its own run's unit",
+                m.run.method,
+                m.perturbation,
+                per_object.len(),
+                m.run.unit_backend
+            ),
+            &per_object,
+        );
+    }
+    s
+}
+
+/// The pipeline's timings of a stored record.
+fn timings(r: &TimingsRecord) -> Timings {
+    let mut t = Timings::default();
+    t.features_ms = r.features;
+    t.render_ms = r.render;
+    t.correspond_ms = r.correspond;
+    t.ransac_ms = r.ransac;
+    t.scoring_ms = r.scoring;
+    t.refine_ms = r.refine;
+    t.total_ms = r.total;
+    t
 }
 
 /// Per-object errors of the main row under perturbation `p`.

@@ -5,20 +5,22 @@ use std::time::Instant;
 
 use universal6d_core::io::{load_depth, load_instance_ids, load_rgb, save_rgb};
 use universal6d_core::{Category, Intrinsics, Mask, Mesh, RgbdFrame};
+use universal6d_eval::records::{
+    ColdStartRecord, FailedRecord, GtRecord, ReferenceRecord, RunRecord,
+};
 use universal6d_eval::{
-    AccuracyTable, IouMode, NocsDataset, ObjectPose, ObjectResult, Perturbation,
+    AccuracyTable, IouMode, NocsDataset, ObjectPose, ObjectResult, Perturbation, Shard,
     parse_perturbations, trivial_baseline,
 };
 use universal6d_pipeline::{ForwardUnit, PoseEstimate, UNIT_INPUT_PX};
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
-use crate::records::{
-    ColdStartRecord, EstimateRecord, GtRecord, ReferenceRecord, check_writable, file_stem,
-    write_json,
-};
+use crate::records::{check_writable, estimate_record, file_stem, write_json};
 use crate::{CliError, MethodArgs, RefinerChoice, TableArgs, overlay};
 
-use crate::report::{Progress, peak_rss_mb, per_object_lines, perturbation_summary, summary};
+use crate::report::{
+    Progress, merged_summary, peak_rss_mb, per_object_lines, perturbation_summary, summary,
+};
 use crate::rows::{Coarse, Row, backend, estimator, load_reference, refinement, rows};
 
 /// Inputs of `universal6d estimate`.
@@ -236,7 +238,7 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
             eprintln!("warning: {which}{w}");
         }
         let id = job.id.map_or(String::new(), |id| id.to_string());
-        let mut record = EstimateRecord::new(&id, job.category.name(), &e);
+        let mut record = estimate_record(&id, job.category.name(), &e);
         record.cold_start_ms = Some(ColdStartRecord {
             model_load: model_load_ms.take().unwrap_or(0.0),
             reference: reference_ms.unwrap_or(0.0),
@@ -283,6 +285,11 @@ pub(crate) struct Evaluation<'a> {
     pub(crate) baseline: Vec<Vec<ObjectResult>>,
     pub(crate) gts: Vec<Vec<GtRecord>>,
     pub(crate) table: &'a TableArgs,
+    /// The objects this process evaluates (every object's ground truth and
+    /// baseline are still written to `gt.json`).
+    shard: Shard,
+    /// The command, for `run.json`.
+    command: &'static str,
     /// One forward of the main estimator's backends, timed at the start
     /// (and, in [`Evaluation::finish`], again at the end).
     pub(crate) unit: Vec<ForwardUnit>,
@@ -296,9 +303,18 @@ struct Target<'a> {
 }
 
 impl<'a> Evaluation<'a> {
-    fn new(m: &MethodArgs, table: &'a TableArgs) -> Result<Self, CliError> {
+    fn new(m: &MethodArgs, table: &'a TableArgs, command: &'static str) -> Result<Self, CliError> {
         let perturbations =
             parse_perturbations(&table.perturb).map_err(|e| CliError(format!("--perturb: {e}")))?;
+        let shard = match &table.shard {
+            Some(spec) => Shard::parse(spec, |k| std::env::var(k).ok())?,
+            None => Shard::ALL,
+        };
+        if shard.count > 1 && table.output.is_none() {
+            return Err(CliError(format!(
+                "--shard {shard} needs --output DIR: a shard's per-object files are what `universal6d eval merge` combines"
+            )));
+        }
         let (ex, label) = backend(m)?;
         let (rows, main_row) = rows(&ex, &label, m, table)?;
         let n = perturbations.len();
@@ -310,6 +326,8 @@ impl<'a> Evaluation<'a> {
             baseline: vec![Vec::new(); n],
             gts: (0..n).map(|_| Vec::new()).collect(),
             table,
+            shard,
+            command,
             unit,
         })
     }
@@ -353,21 +371,36 @@ impl<'a> Evaluation<'a> {
         id: &str,
         reference: &dyn Fn(&Category) -> Result<Mesh, CliError>,
     ) -> Result<(), CliError> {
-        self.baseline[p].push(match trivial_baseline(frame, mask, &gt.category) {
-            Ok(b) => ObjectResult::new(gt, &b, IouMode::Corrected),
-            Err(_) => ObjectResult::miss(gt),
+        let baseline = trivial_baseline(frame, mask, &gt.category).ok();
+        self.gts[p].push(GtRecord::new(id, gt, baseline.as_ref()));
+        if !self.shard.contains(id) {
+            return Ok(());
+        }
+        self.baseline[p].push(match &baseline {
+            Some(b) => ObjectResult::new(gt, b, IouMode::Corrected),
+            None => ObjectResult::miss(gt),
         });
-        self.gts[p].push(GtRecord::new(id, gt.category.name(), &gt.pose, &gt.extents));
         let dir = self.output_dir(p);
         let mut coarse: Option<PoseEstimate> = None;
         for ri in 0..self.rows.len() {
             self.rows[ri].ensure_reference(&gt.category, reference)?;
             let (main, row) = (&self.rows[0], &self.rows[ri]);
             let result = row.estimate(main, frame, mask, &gt.category, coarse.as_ref());
+            let error = result.as_ref().err().map(|e| e.0.clone());
             let e = self.rows[ri].record(p, id, gt, result);
-            if let (true, Some(dir), Some(e)) = (ri == self.main_row, &dir, &e) {
-                let record = EstimateRecord::new(id, gt.category.name(), e);
-                write_json(&dir.join(format!("{}.json", file_stem(id))), &record)?;
+            if let (true, Some(dir)) = (ri == self.main_row, &dir) {
+                let path = dir.join(format!("{}.json", file_stem(id)));
+                match (&e, error) {
+                    (Some(e), _) => write_json(&path, &estimate_record(id, gt.category.name(), e))?,
+                    (None, error) => write_json(
+                        &path,
+                        &FailedRecord {
+                            id: id.to_string(),
+                            category: gt.category.name().to_string(),
+                            error: error.unwrap_or_else(|| "the coarse estimate failed".into()),
+                        },
+                    )?,
+                }
             }
             if ri == 0 {
                 coarse = e;
@@ -387,8 +420,24 @@ impl<'a> Evaluation<'a> {
         for p in 0..self.perturbations.len() {
             if let Some(dir) = self.output_dir(p) {
                 write_json(&dir.join("gt.json"), &self.gts[p])?;
+                let run = RunRecord {
+                    command: self.command.to_string(),
+                    dataset: header.to_string(),
+                    method: self.rows[self.main_row].label.clone(),
+                    perturbation: self.perturbations[p].to_string(),
+                    shard: self.shard.to_string(),
+                    unit_ms: unit.ms,
+                    unit_backend: unit.backend.clone(),
+                    version: env!("CARGO_PKG_VERSION").to_string(),
+                };
+                write_json(&dir.join("run.json"), &run)?;
             }
         }
+        let header = if self.shard.count > 1 {
+            format!("{header}, shard {}", self.shard)
+        } else {
+            header.to_string()
+        };
         for (p, pert) in self.perturbations.iter().enumerate() {
             println!("{header}, {} objects, {pert}\n", self.baseline[p].len());
             print!(
@@ -433,7 +482,7 @@ pub fn eval_nocs(
         )));
     }
     let ds = NocsDataset::open(root, split)?;
-    let mut ev = Evaluation::new(m, table)?;
+    let mut ev = Evaluation::new(m, table, "eval nocs")?;
     let loader = reference_dir_loader(reference_dir);
     let progress = Progress::new(ds.len());
     let mut skipped = 0;
@@ -466,6 +515,21 @@ pub fn eval_nocs(
     ev.finish(&format!("NOCS {split} ({} frames{skipped})", ds.len()))
 }
 
+/// `universal6d eval merge`.
+pub fn eval_merge(dirs: &[PathBuf]) -> Result<(), CliError> {
+    let merged = universal6d_eval::merge(dirs)?;
+    print!("{}", merged_summary(&merged));
+    let (missing, duplicated) = merged.iter().fold((0, 0), |(a, b), m| {
+        (a + m.missing.len(), b + m.duplicates.len())
+    });
+    if missing + duplicated > 0 {
+        return Err(CliError(format!(
+            "the folders are incomplete: {missing} object(s) missing, {duplicated} duplicated (listed above); run the missing shards, or remove the repeated folder"
+        )));
+    }
+    Ok(())
+}
+
 /// `universal6d bench synthetic`.
 pub fn bench_synthetic(
     seed: u64,
@@ -483,7 +547,7 @@ pub fn bench_synthetic(
             u64::MAX
         )));
     };
-    let mut ev = Evaluation::new(m, table)?;
+    let mut ev = Evaluation::new(m, table, "bench synthetic")?;
     let procedural = |c: &Category| -> Result<Mesh, CliError> { Ok(reference_instance(c, 0)?) };
     let from_dir = reference_dir.map(reference_dir_loader);
     let loader: &dyn Fn(&Category) -> Result<Mesh, CliError> = match &from_dir {

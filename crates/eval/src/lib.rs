@@ -30,6 +30,16 @@
 //!   facing the camera, depth centroid pushed back, mean size).
 //! * The synthetic benchmark's scenes live in `universal6d-synth`.
 //!
+//! Runs across machines:
+//!
+//! * [`Shard`]: shard `i` of `n` of a dataset's objects, by a fixed hash of
+//!   the object id (also from a Slurm job array's or a Kubernetes Indexed
+//!   Job's environment);
+//! * [`records`]: the per-object files a run writes (`<id>.json`,
+//!   `gt.json` with the baseline, `run.json`), read back exactly;
+//! * [`merge`]: the tables of any set of output folders, with missing and
+//!   duplicated objects reported.
+//!
 //! Symmetry: bottle, bowl and can always; mug when its handle is not
 //! visible (`handle_visible = false`). The paper treats mugs as symmetric;
 //! pass `handle_visible = false` for every mug to follow it.
@@ -48,12 +58,16 @@
 //! ```
 
 mod baseline;
+mod merge;
 mod metrics;
 mod nocs;
 mod perturb;
 mod pickle;
+pub mod records;
+mod shard;
 
 pub use baseline::{mean_size, trivial_baseline};
+pub use merge::{Merged, merge};
 pub use metrics::{
     AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, FlipStats, IouMode, ObjectPose, ObjectResult,
     iou_3d, pose_errors,
@@ -61,6 +75,7 @@ pub use metrics::{
 pub use nocs::{GtSource, NocsDataset, NocsFrame, NocsObject, Skipped, load_frame};
 pub use perturb::{Perturbation, Perturbed, parse_perturbations};
 pub use pickle::{PickleObject, load_gt_pickle};
+pub use shard::Shard;
 
 use std::path::PathBuf;
 
@@ -95,6 +110,9 @@ pub enum EvalError {
     /// A perturbation that cannot be parsed.
     #[error("{0}")]
     Perturbation(String),
+    /// A shard that cannot be parsed or is out of range.
+    #[error("{0}")]
+    Shard(String),
     /// The baseline could not guess.
     #[error("trivial baseline: {0}")]
     Baseline(String),
