@@ -80,7 +80,7 @@ fn run(mesh_path: &Path, out: &Path, size: u32) -> Result<(), Box<dyn std::error
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(mesh) = args.first() else {
-        eprintln!("usage: render_views MESH [OUT_DIR] [SIZE]   (MESH: .obj, .gltf or .glb)");
+        eprintln!("usage: render_views MESH [OUT_DIR] [SIZE]   (MESH: .obj, .ply, .gltf or .glb)");
         return ExitCode::from(2);
     };
     let out = PathBuf::from(args.get(1).map_or("out/views", String::as_str));

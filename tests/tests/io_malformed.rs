@@ -31,7 +31,7 @@ fn missing_file_is_an_io_error() {
     let e = load_mesh("/definitely/not/here.obj").unwrap_err();
     assert!(matches!(e, CoreError::MeshParse { .. }), "{e}");
     let e = load_mesh("/tmp/mesh.stl").unwrap_err();
-    assert!(e.to_string().contains(".obj, .gltf or .glb"), "{e}");
+    assert!(e.to_string().contains(".obj, .ply, .gltf or .glb"), "{e}");
 }
 
 #[test]

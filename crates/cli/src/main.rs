@@ -10,6 +10,9 @@
 //!   time per object; `--ablation` adds the rows of the paper's Table 3
 //!   (1 vs 2 iterations, hypotheses, scaled ICP, refinement without `L_g`,
 //!   without deformation, with lifted 2D features, full);
+//! * `universal6d eval bop`: a BOP-layout split with the objects' own
+//!   models: the BOP results CSV and the BOP19 recalls (VSD, MSSD, MSPD);
+//! * `universal6d synth bop`: generated scenes written in BOP layout;
 //! * `universal6d demo`: one generated scene end to end, per-object errors
 //!   and an overlay PNG with ground-truth (red) and estimated (green) boxes;
 //! * `universal6d models fetch|status|inspect`: the DINOv2 model cache
@@ -17,6 +20,7 @@
 //!
 //! Errors in arguments or files print one line and exit with code 2.
 
+mod bop;
 mod models;
 mod overlay;
 mod records;
@@ -50,10 +54,33 @@ enum Command {
     Bench(BenchCommand),
     /// Run end to end on a generated scene and draw the boxes.
     Demo(DemoArgs),
+    /// Write generated scenes in a dataset layout.
+    #[command(subcommand)]
+    Synth(SynthCommand),
     /// The DINOv2 model and the ONNX Runtime library in the cache
     /// (`$UNIVERSAL6D_HOME`, default `~/.cache/universal6d`).
     #[command(subcommand)]
     Models(ModelsCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum SynthCommand {
+    /// The synthetic benchmark's scenes in BOP layout (one model per
+    /// object, one image per scene), for `eval bop`.
+    Bop {
+        /// Seed of the first scene (scene ids are the seeds).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Number of scenes.
+        #[arg(long, default_value_t = 100)]
+        scenes: u64,
+        /// Split folder name.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Dataset root to write (models/, <split>/, test_targets_bop19.json).
+        #[arg(long)]
+        output: PathBuf,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -122,6 +149,12 @@ pub struct MethodArgs {
     /// Use the target as shot: do not turn it upright on its supporting plane.
     #[arg(long)]
     pub no_upright: bool,
+    /// The reference is the object's own model in metres (a CAD model):
+    /// its size is known. Rigid RANSAC, no per-axis scale or deformation in
+    /// the refinement; `estimate` also writes the rigid pose of the mesh
+    /// as given (`mesh_pose`).
+    #[arg(long)]
+    pub known_scale: bool,
     /// Seed of RANSAC.
     #[arg(long, default_value_t = 0)]
     pub ransac_seed: u64,
@@ -260,6 +293,11 @@ struct EstimateArgs {
 enum EvalCommand {
     /// A NOCS-layout split (REAL275, CAMERA25).
     Nocs(EvalNocsArgs),
+    /// A BOP-layout split (YCB-V, T-LESS, HOPE, HANDAL, or `synth bop`):
+    /// every target estimated from its ground-truth visible mask with the
+    /// object's own model (known scale); the BOP results CSV and the BOP19
+    /// recalls (VSD, MSSD, MSPD) and AR, trivial baseline first.
+    Bop(EvalBopArgs),
     /// The tables of output folders (`--output` of `eval nocs` or `bench
     /// synthetic`, e.g. one per `--shard`), recomputed from their files;
     /// objects missing from every folder, or in several, are listed (and
@@ -280,12 +318,35 @@ struct EvalNocsArgs {
     #[arg(long, default_value = "real_test")]
     split: String,
     /// Folder with one reference mesh per category, `<category>.obj` (e.g. the Wild6D templates).
-    #[arg(long)]
-    reference_dir: PathBuf,
+    #[arg(long, required_unless_present = "instance_references")]
+    reference_dir: Option<PathBuf>,
+    /// Use each object's own mesh, `<root>/obj_models/<split>/<model>.obj`
+    /// (REAL275's are metric), instead of a category's: with
+    /// `--known-scale`, the known-CAD setting.
+    #[arg(long, conflicts_with = "reference_dir")]
+    instance_references: bool,
     #[command(flatten)]
     method: MethodArgs,
     #[command(flatten)]
     table: TableArgs,
+}
+
+#[derive(Debug, Args)]
+struct EvalBopArgs {
+    /// Dataset root (holding models/ and the split folders).
+    #[arg(long)]
+    root: PathBuf,
+    /// Split folder: test, val, ...
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// `test_targets_bop19.json` (default: every instance of every image).
+    #[arg(long)]
+    targets: Option<PathBuf>,
+    /// The results CSV to write (BOP's naming: METHOD_DATASET-SPLIT.csv).
+    #[arg(long, default_value = "universal6d_bop-test.csv")]
+    output: PathBuf,
+    #[command(flatten)]
+    method: MethodArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -351,10 +412,27 @@ fn main() -> ExitCode {
             },
             &a.method,
         ),
-        Command::Eval(EvalCommand::Nocs(a)) => {
-            runner::eval_nocs(&a.root, &a.split, &a.reference_dir, &a.method, &a.table)
-        }
+        Command::Eval(EvalCommand::Nocs(a)) => runner::eval_nocs(
+            &a.root,
+            &a.split,
+            a.reference_dir.as_deref(),
+            &a.method,
+            &a.table,
+        ),
         Command::Eval(EvalCommand::Merge { dirs }) => runner::eval_merge(&dirs),
+        Command::Eval(EvalCommand::Bop(a)) => bop::eval_bop(
+            &a.root,
+            &a.split,
+            a.targets.as_deref(),
+            &a.output,
+            &a.method,
+        ),
+        Command::Synth(SynthCommand::Bop {
+            seed,
+            scenes,
+            split,
+            output,
+        }) => bop::synth_bop(seed, scenes, &split, &output),
         Command::Bench(BenchCommand::Synthetic(a)) => runner::bench_synthetic(
             a.seed,
             a.scenes,

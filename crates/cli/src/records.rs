@@ -31,6 +31,7 @@ pub fn estimate_record(id: &str, category: &str, e: &PoseEstimate) -> EstimateRe
         upright_roll_deg: e.upright_roll_deg,
         cold_start_ms: None,
         reference: None,
+        mesh_pose: None,
     }
 }
 

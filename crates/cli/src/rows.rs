@@ -81,6 +81,7 @@ pub(crate) fn estimator(
     config.max_depth_m = m.max_depth_m;
     config.reiterate_views = m.reiterate_views;
     config.max_reference_triangles = m.max_reference_triangles;
+    config.known_scale = m.known_scale;
     let ransac = config.ransac;
     let mut b = Estimator::builder().extractor(ex.clone()).config(config);
     match m.solver {
@@ -88,11 +89,18 @@ pub(crate) fn estimator(
         SolverChoice::Gnc => {
             let mut g = Gnc::default();
             g.threshold = ransac.threshold;
+            g.rigid = m.known_scale;
             b = b.solver(Arc::new(g));
         }
         SolverChoice::GncWarm => {
-            let mut g = Gnc::warm_started(Arc::new(RansacUmeyama::new(ransac)));
+            let start = if m.known_scale {
+                RansacUmeyama::rigid(ransac)
+            } else {
+                RansacUmeyama::new(ransac)
+            };
+            let mut g = Gnc::warm_started(Arc::new(start));
             g.threshold = ransac.threshold;
+            g.rigid = m.known_scale;
             b = b.solver(Arc::new(g));
         }
     }
@@ -144,6 +152,10 @@ pub(crate) fn load_reference(path: &Path) -> Result<Mesh, CliError> {
     Ok(mesh)
 }
 
+/// Loads a reference mesh: of the category, or (for instance references)
+/// the one named by the key.
+pub(crate) type Loader<'a> = dyn Fn(&Category, &str) -> Result<Mesh, CliError> + 'a;
+
 /// One configuration of the method and what it produced. A coarse row owns
 /// an estimator and its reference models; a row built on the main coarse
 /// estimate (`Post`) uses the main row's, which are the same.
@@ -180,30 +192,28 @@ impl Row {
         }
     }
 
-    /// Builds the reference model of a category on first use (coarse rows).
+    /// Builds the reference model `key` (a category's, or an instance's
+    /// own) on first use (coarse rows).
     pub(crate) fn ensure_reference(
         &mut self,
+        key: &str,
         category: &Category,
-        load: &dyn Fn(&Category) -> Result<Mesh, CliError>,
+        load: &Loader<'_>,
     ) -> Result<(), CliError> {
-        let key = category.name().to_string();
         if let Kind::Coarse(estimator) = &self.kind
-            && !self.references.contains_key(&key)
+            && !self.references.contains_key(key)
         {
-            let model = estimator.reference(load(category)?, category.clone())?;
-            self.references.insert(key, model);
+            let model = estimator.reference(load(category, key)?, category.clone())?;
+            self.references.insert(key.to_string(), model);
         }
         Ok(())
     }
 
     /// The estimator and reference model of a coarse row.
-    pub(crate) fn model(
-        &self,
-        category: &Category,
-    ) -> Result<(&Estimator, &ReferenceModel), CliError> {
-        match (&self.kind, self.references.get(category.name())) {
+    pub(crate) fn model(&self, key: &str) -> Result<(&Estimator, &ReferenceModel), CliError> {
+        match (&self.kind, self.references.get(key)) {
             (Kind::Coarse(e), Some(model)) => Ok((e, model)),
-            _ => Err(CliError(format!("no reference model for {category}"))),
+            _ => Err(CliError(format!("no reference model {key}"))),
         }
     }
 
@@ -214,17 +224,17 @@ impl Row {
         main: &Row,
         frame: &RgbdFrame,
         mask: &Mask,
-        category: &Category,
+        key: &str,
         coarse: Option<&PoseEstimate>,
     ) -> Result<PoseEstimate, CliError> {
         let post = match &self.kind {
             Kind::Coarse(_) => {
-                let (estimator, model) = self.model(category)?;
+                let (estimator, model) = self.model(key)?;
                 return Ok(estimator.estimate(frame, mask, model)?);
             }
             Kind::Post(post) => post,
         };
-        let (estimator, model) = main.model(category)?;
+        let (estimator, model) = main.model(key)?;
         let coarse = coarse.ok_or_else(|| CliError("the coarse estimate failed".into()))?;
         let Refinement { setup, refiner } = post.as_ref();
         Ok(estimator.refine_with(frame, mask, model, coarse, setup, refiner.as_ref())?)
@@ -334,7 +344,7 @@ pub(crate) fn rows(
             )
         };
         format!(
-            "{label}, {} it.{hyp}{}{}",
+            "{label}, {} it.{hyp}{}{}{}",
             c.iterations,
             if c.upright.enabled {
                 ", upright roll"
@@ -345,7 +355,8 @@ pub(crate) fn rows(
                 SolverChoice::Ransac => "",
                 SolverChoice::Gnc => ", GNC-TLS",
                 SolverChoice::GncWarm => ", GNC-TLS from RANSAC",
-            }
+            },
+            if m.known_scale { ", known scale" } else { "" }
         )
     };
     let mut configs = vec![(name(&main), main)];

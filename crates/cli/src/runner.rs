@@ -6,7 +6,7 @@ use std::time::Instant;
 use universal6d_core::io::{load_depth, load_instance_ids, load_rgb, save_rgb};
 use universal6d_core::{Category, Intrinsics, Mask, Mesh, RgbdFrame};
 use universal6d_eval::records::{
-    ColdStartRecord, FailedRecord, GtRecord, ReferenceRecord, RunRecord,
+    ColdStartRecord, FailedRecord, GtRecord, PoseRecord, ReferenceRecord, RunRecord,
 };
 use universal6d_eval::{
     AccuracyTable, IouMode, NocsDataset, ObjectPose, ObjectResult, Perturbation, Shard,
@@ -21,7 +21,7 @@ use crate::{CliError, MethodArgs, RefinerChoice, TableArgs, overlay};
 use crate::report::{
     Progress, merged_summary, peak_rss_mb, per_object_lines, perturbation_summary, summary,
 };
-use crate::rows::{Coarse, Row, backend, estimator, load_reference, refinement, rows};
+use crate::rows::{Coarse, Loader, Row, backend, estimator, load_reference, refinement, rows};
 
 /// Inputs of `universal6d estimate`.
 pub struct EstimateInputs {
@@ -247,6 +247,9 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
             triangles: references[r].2.mesh.triangles.len(),
             simplified_from: references[r].2.simplified_from,
         });
+        if m.known_scale {
+            record.mesh_pose = Some(PoseRecord::new(&references[r].2.mesh_pose(&e.pose)));
+        }
         write_json(&job.output, &record)?;
         step(&format!(
             "wrote {} (scale {:.3} m, confidence {:.3}, estimate {:.0} ms)",
@@ -263,8 +266,8 @@ fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-fn reference_dir_loader(dir: &Path) -> impl Fn(&Category) -> Result<Mesh, CliError> + '_ {
-    move |c: &Category| {
+fn reference_dir_loader(dir: &Path) -> impl Fn(&Category, &str) -> Result<Mesh, CliError> + '_ {
+    move |c: &Category, _: &str| {
         let p = dir.join(format!("{}.obj", c.name()));
         if !p.is_file() {
             return Err(CliError(format!(
@@ -300,6 +303,8 @@ struct Target<'a> {
     mask: &'a Mask,
     gt: ObjectPose,
     id: String,
+    /// Which reference model: the category's name, or an instance's model.
+    reference: String,
 }
 
 impl<'a> Evaluation<'a> {
@@ -350,13 +355,13 @@ impl<'a> Evaluation<'a> {
         &mut self,
         frame: &RgbdFrame,
         objects: &[Target<'_>],
-        reference: &dyn Fn(&Category) -> Result<Mesh, CliError>,
+        reference: &Loader<'_>,
     ) -> Result<(), CliError> {
         let inputs: Vec<(&Mask, &ObjectPose)> = objects.iter().map(|o| (o.mask, &o.gt)).collect();
         for p in 0..self.perturbations.len() {
             let perturbed = self.perturbations[p].apply(frame, &inputs)?;
             for ((mask, gt), o) in perturbed.objects.iter().zip(objects) {
-                self.object(p, &perturbed.frame, mask, gt, &o.id, reference)?;
+                self.object(p, &perturbed.frame, mask, gt, o, reference)?;
             }
         }
         Ok(())
@@ -368,9 +373,10 @@ impl<'a> Evaluation<'a> {
         frame: &RgbdFrame,
         mask: &Mask,
         gt: &ObjectPose,
-        id: &str,
-        reference: &dyn Fn(&Category) -> Result<Mesh, CliError>,
+        target: &Target<'_>,
+        reference: &Loader<'_>,
     ) -> Result<(), CliError> {
+        let (id, key) = (target.id.as_str(), target.reference.as_str());
         let baseline = trivial_baseline(frame, mask, &gt.category).ok();
         self.gts[p].push(GtRecord::new(id, gt, baseline.as_ref()));
         if !self.shard.contains(id) {
@@ -383,9 +389,9 @@ impl<'a> Evaluation<'a> {
         let dir = self.output_dir(p);
         let mut coarse: Option<PoseEstimate> = None;
         for ri in 0..self.rows.len() {
-            self.rows[ri].ensure_reference(&gt.category, reference)?;
+            self.rows[ri].ensure_reference(key, &gt.category, reference)?;
             let (main, row) = (&self.rows[0], &self.rows[ri]);
-            let result = row.estimate(main, frame, mask, &gt.category, coarse.as_ref());
+            let result = row.estimate(main, frame, mask, key, coarse.as_ref());
             let error = result.as_ref().err().map(|e| e.0.clone());
             let e = self.rows[ri].record(p, id, gt, result);
             if let (true, Some(dir)) = (ri == self.main_row, &dir) {
@@ -468,22 +474,39 @@ impl<'a> Evaluation<'a> {
 }
 
 /// `universal6d eval nocs`.
+/// `universal6d eval nocs`: with `reference_dir`, the category meshes in
+/// it; without, each object's own mesh (`--instance-references`).
 pub fn eval_nocs(
     root: &Path,
     split: &str,
-    reference_dir: &Path,
+    reference_dir: Option<&Path>,
     m: &MethodArgs,
     table: &TableArgs,
 ) -> Result<(), CliError> {
-    if !reference_dir.is_dir() {
+    if let Some(dir) = reference_dir.filter(|d| !d.is_dir()) {
         return Err(CliError(format!(
             "--reference-dir {}: not a folder",
-            reference_dir.display()
+            dir.display()
         )));
     }
+    let instance_references = reference_dir.is_none();
     let ds = NocsDataset::open(root, split)?;
     let mut ev = Evaluation::new(m, table, "eval nocs")?;
-    let loader = reference_dir_loader(reference_dir);
+    let from_dir = reference_dir.map(reference_dir_loader);
+    let own = |_: &Category, model: &str| -> Result<Mesh, CliError> {
+        let p = ds.model_path(model);
+        if !p.is_file() {
+            return Err(CliError(format!(
+                "{}: no mesh for instance {model} (--instance-references reads obj_models/<split>/<model>.obj)",
+                p.display()
+            )));
+        }
+        load_reference(&p)
+    };
+    let loader: &Loader<'_> = match &from_dir {
+        Some(l) => l,
+        None => &own,
+    };
     let progress = Progress::new(ds.len());
     let mut skipped = 0;
     for i in 0..ds.len() {
@@ -502,9 +525,14 @@ pub fn eval_nocs(
                 mask: &o.mask,
                 gt: o.gt.clone(),
                 id: format!("{}_{}", file_stem(&f.id), o.instance_id),
+                reference: if instance_references {
+                    o.model.clone()
+                } else {
+                    o.gt.category.name().to_string()
+                },
             })
             .collect();
-        ev.frame(&f.frame, &targets, &loader)?;
+        ev.frame(&f.frame, &targets, loader)?;
         progress.tick(i + 1, &f.id);
     }
     let skipped = if skipped > 0 {
@@ -512,7 +540,15 @@ pub fn eval_nocs(
     } else {
         String::new()
     };
-    ev.finish(&format!("NOCS {split} ({} frames{skipped})", ds.len()))
+    let refs = if instance_references {
+        ", references: each instance's own mesh"
+    } else {
+        ""
+    };
+    ev.finish(&format!(
+        "NOCS {split} ({} frames{skipped}{refs})",
+        ds.len()
+    ))
 }
 
 /// `universal6d eval merge`.
@@ -548,9 +584,10 @@ pub fn bench_synthetic(
         )));
     };
     let mut ev = Evaluation::new(m, table, "bench synthetic")?;
-    let procedural = |c: &Category| -> Result<Mesh, CliError> { Ok(reference_instance(c, 0)?) };
+    let procedural =
+        |c: &Category, _: &str| -> Result<Mesh, CliError> { Ok(reference_instance(c, 0)?) };
     let from_dir = reference_dir.map(reference_dir_loader);
-    let loader: &dyn Fn(&Category) -> Result<Mesh, CliError> = match &from_dir {
+    let loader: &Loader<'_> = match &from_dir {
         Some(l) => l,
         None => &procedural,
     };
@@ -566,6 +603,7 @@ pub fn bench_synthetic(
                 gt.handle_visible = o.handle_visible;
                 Target {
                     mask: &o.mask,
+                    reference: o.category.name().to_string(),
                     gt,
                     id: o.id.clone(),
                 }

@@ -44,6 +44,26 @@ pub fn trivial_baseline(
 ) -> Result<ObjectPose, EvalError> {
     let size = mean_size(category)
         .ok_or_else(|| EvalError::Baseline(format!("no mean size for category {category}")))?;
+    baseline_of_size(frame, mask, category, size)
+}
+
+/// The baseline's guess for an object whose metric box is known (`size`,
+/// metres; a CAD model's): the same up, facing and centre, that box.
+///
+/// # Errors
+/// [`EvalError::Baseline`] for a mask without valid depth or a box
+/// without extent; core errors for a mask of the wrong size.
+pub fn baseline_of_size(
+    frame: &RgbdFrame,
+    mask: &Mask,
+    category: &Category,
+    size: Vector3<f64>,
+) -> Result<ObjectPose, EvalError> {
+    if !(size.iter().all(|v| v.is_finite()) && size.norm() > 0.0) {
+        return Err(EvalError::Baseline(format!(
+            "the box {size:?} has no extent"
+        )));
+    }
     let pts = frame.masked_points(mask)?;
     if pts.is_empty() {
         return Err(EvalError::Baseline("no valid depth under the mask".into()));

@@ -66,7 +66,7 @@ mod pickle;
 pub mod records;
 mod shard;
 
-pub use baseline::{mean_size, trivial_baseline};
+pub use baseline::{baseline_of_size, mean_size, trivial_baseline};
 pub use merge::{Merged, merge};
 pub use metrics::{
     AccuracyTable, COLUMNS, EXTRA_COLUMNS, FLIP_DEG, FlipStats, IouMode, ObjectPose, ObjectResult,

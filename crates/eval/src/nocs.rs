@@ -191,6 +191,15 @@ impl NocsDataset {
         })
     }
 
+    /// The instance mesh of `model` (a meta file's model name):
+    /// `<root>/obj_models/<split>/<model>.obj`, metric for REAL275.
+    pub fn model_path(&self, model: &str) -> PathBuf {
+        self.root
+            .join("obj_models")
+            .join(&self.split)
+            .join(format!("{model}.obj"))
+    }
+
     /// Number of frames.
     pub fn len(&self) -> usize {
         self.prefixes.len()

@@ -144,6 +144,10 @@ pub struct EstimateRecord {
     /// The reference used (`estimate` only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference: Option<ReferenceRecord>,
+    /// With a known scale (`estimate --known-scale`): the rigid pose of
+    /// the reference mesh as given (its own origin, axes and metres).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh_pose: Option<PoseRecord>,
 }
 
 /// An object whose estimate failed: a miss in every column.
@@ -321,6 +325,7 @@ mod tests {
             upright_roll_deg: Some(12.5),
             cold_start_ms: None,
             reference: None,
+            mesh_pose: None,
         };
         let text = serde_json::to_string(&e).unwrap();
         let r: ObjectRecord = serde_json::from_str(&text).unwrap();

@@ -52,6 +52,14 @@ impl ReferenceModel {
     pub fn view_count(&self) -> usize {
         self.views.len()
     }
+
+    /// An estimated pose (of the normalised mesh, [`PoseEstimate::pose`])
+    /// as the pose of the mesh as loaded: its own origin, axes and units.
+    /// With [`EstimatorConfig::known_scale`] its scale is 1 (up to
+    /// rounding), the rigid pose of a CAD model in metres.
+    pub fn mesh_pose(&self, pose: &Sim3) -> Sim3 {
+        pose.compose(&self.normalization.inverse())
+    }
 }
 
 /// Diagnostics of one reference view.
@@ -147,6 +155,12 @@ pub enum Warning {
         /// Thinnest box side over the diagonal.
         thinness: f64,
     },
+    /// With [`EstimatorConfig::known_scale`], the reference is outside
+    /// 1 cm to 5 m across: it is probably not in metres.
+    ImplausibleKnownSize {
+        /// Its box diagonal, in its own units.
+        diagonal: f64,
+    },
 }
 
 impl std::fmt::Display for Warning {
@@ -176,6 +190,11 @@ impl std::fmt::Display for Warning {
             Self::DepthBeyondMax { pixels, max_m } => write!(
                 f,
                 "{pixels} mask pixels have depth beyond {max_m} m (an invalid-depth marker?) and were treated as missing"
+            ),
+            Self::ImplausibleKnownSize { diagonal } => write!(
+                f,
+                "the reference is {diagonal:.3} units across and its size is taken as known (--known-scale): \
+                 it must be in metres (a millimetre CAD model needs scaling by 0.001)"
             ),
             Self::DegenerateReference { triangles, thinness } => write!(
                 f,
@@ -773,7 +792,12 @@ impl Estimator {
             (mesh, None)
         };
         let (mesh, normalization) = mesh.normalized()?;
-        let warnings = reference_warnings(&mesh);
+        let mut warnings = reference_warnings(&mesh);
+        if self.config.known_scale && !(0.01..=5.0).contains(&normalization.scale) {
+            warnings.push(Warning::ImplausibleKnownSize {
+                diagonal: normalization.scale,
+            });
+        }
         let plans = canonical_views(
             &mesh,
             self.config.views,
@@ -810,7 +834,10 @@ impl Estimator {
         })
     }
 
-    /// Match, lift and fit one (target, reference rendering) pair.
+    /// Match, lift and fit one (target, reference rendering) pair. With a
+    /// known scale (`known`: the reference's metric diagonal), the
+    /// reference points are scaled to metres and fitted rigidly.
+    #[allow(clippy::too_many_arguments)]
     fn fit_pair(
         &self,
         frame: &RgbdFrame,
@@ -818,6 +845,7 @@ impl Estimator {
         tmap: &FeatureMap,
         rmap: &FeatureMap,
         render: &Rendering,
+        known: Option<f64>,
         timings: &mut Timings,
     ) -> Result<Option<ViewPose>, PipelineError> {
         let mut pair = PairConfig::default();
@@ -832,9 +860,18 @@ impl Estimator {
             Err(CorrespondError::EmptyMask("reference")) => return Ok(None),
             Err(e) => return Err(e.into()),
         };
-        let corr: Vec<Correspondence> = lifted.into_iter().map(Correspondence::from).collect();
+        let s0 = known.unwrap_or(1.0);
+        let corr: Vec<Correspondence> = lifted
+            .into_iter()
+            .map(Correspondence::from)
+            .map(|c| Correspondence::new(Point3::from(c.src.coords * s0), c.dst, c.weight))
+            .collect();
         let t = Instant::now();
-        let default = RansacUmeyama::new(self.config.ransac);
+        let default = if known.is_some() {
+            RansacUmeyama::rigid(self.config.ransac)
+        } else {
+            RansacUmeyama::new(self.config.ransac)
+        };
         let solver: &dyn Solver = self.solver.as_deref().unwrap_or(&default);
         let r = solver.solve(&corr);
         timings.ransac_ms += ms(t);
@@ -847,7 +884,10 @@ impl Estimator {
             Err(e) => return Err(e.into()),
         };
         Ok(r.model.map(|pose| ViewPose {
-            pose,
+            pose: Sim3 {
+                scale: pose.scale * s0,
+                ..pose
+            },
             confidence: m.confidence,
             correspondences: corr.len(),
             inliers: r.inliers.len(),
@@ -1081,10 +1121,14 @@ impl Estimator {
         timings: &mut Timings,
     ) -> Result<(Vec<Option<ViewPose>>, Vec<ViewDiagnostics>), PipelineError> {
         let tmap = &target.features;
+        let known = self
+            .config
+            .known_scale
+            .then_some(reference.normalization.scale);
         let mut current: Vec<Option<ViewPose>> = Vec::with_capacity(reference.views.len());
         let mut diags: Vec<ViewDiagnostics> = Vec::with_capacity(reference.views.len());
         for (plan, render0, rmap0) in &reference.views {
-            let c = self.fit_pair(frame, mask, tmap, rmap0, render0, timings)?;
+            let c = self.fit_pair(frame, mask, tmap, rmap0, render0, known, timings)?;
             diags.push(ViewDiagnostics {
                 azimuth_deg: plan.azimuth_deg,
                 confidences: vec![c.as_ref().map_or(0.0, |c| c.confidence)],
@@ -1118,7 +1162,7 @@ impl Estimator {
             let maps = self.extract(&inputs)?;
             timings.features_ms += ms(t);
             for ((vi, render), rmap) in renders.iter().zip(&maps) {
-                let next = self.fit_pair(frame, mask, tmap, rmap, render, timings)?;
+                let next = self.fit_pair(frame, mask, tmap, rmap, render, known, timings)?;
                 diags[*vi]
                     .confidences
                     .push(next.as_ref().map_or(0.0, |n| n.confidence));
@@ -1235,7 +1279,8 @@ impl Estimator {
             }
         }
         if hyp.local_fit > 0 {
-            let points = RefineTarget::from_frame(frame, mask, 64, 300)?;
+            let mut points = RefineTarget::from_frame(frame, mask, 64, 300)?;
+            points.known_scale = self.config.known_scale;
             let mut order: Vec<usize> = (0..scored.len()).collect();
             let key = |i: &usize| scored[*i].compare.map_or(f64::NEG_INFINITY, |c| c.score());
             order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));

@@ -361,6 +361,17 @@ pub struct EstimatorConfig {
     /// a scanned or CAD mesh of millions of triangles at the cost of a
     /// template.
     pub max_reference_triangles: usize,
+    /// The reference is this very object's model in metres (a CAD model, a
+    /// BOP model scaled to metres, a robot's own part): its size is known.
+    /// RANSAC fits rigid poses to the reference scaled to metres, the
+    /// local fits are rigid, and refiners see
+    /// [`universal6d_refine::RefineTarget::known_scale`] (no per-axis scale,
+    /// no deformation). The mesh is still normalised inside, for the view
+    /// planning and the refinement's tolerances; the estimate's scale is
+    /// then its metric diagonal, and [`ReferenceModel::mesh_pose`] gives the
+    /// rigid pose of the mesh as loaded. A reference outside 1 cm to 5 m
+    /// across gets [`crate::Warning::ImplausibleKnownSize`].
+    pub known_scale: bool,
 }
 
 /// The default [`EstimatorConfig::max_reference_triangles`].
@@ -388,6 +399,7 @@ impl Default for EstimatorConfig {
             upright: UprightConfig::default(),
             max_depth_m: 10.0,
             max_reference_triangles: MAX_REFERENCE_TRIANGLES,
+            known_scale: false,
         }
     }
 }

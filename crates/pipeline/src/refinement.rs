@@ -213,6 +213,7 @@ impl Estimator {
     ) -> Result<PoseEstimate, PipelineError> {
         let start = Instant::now();
         let mut target = RefineTarget::from_frame(frame, mask, setup.mask_size, setup.max_points)?;
+        target.known_scale = self.config.known_scale;
         if setup.occlusion_aware {
             let rendered =
                 self.renderer

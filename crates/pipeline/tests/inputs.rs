@@ -307,3 +307,58 @@ fn a_dense_reference_is_simplified_to_the_budget_and_still_estimated() {
     assert_eq!(r.simplified_from, None);
     assert_eq!(r.mesh.triangles.len(), mesh.triangles.len());
 }
+
+/// With the object's own model in metres and `known_scale`, the estimate's
+/// scale is the model's metric diagonal exactly, `mesh_pose` is the rigid
+/// pose of the model as given, and it is close to the truth; the same
+/// model in millimetres is flagged.
+#[test]
+fn a_known_scale_is_kept_and_the_model_frame_pose_is_rigid() {
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let mut config = EstimatorConfig::default();
+    config.known_scale = true;
+    let est = Estimator::builder()
+        .extractor(Arc::new(DenseDescriptor::default()))
+        .config(config)
+        .build()
+        .unwrap();
+    let o = scene
+        .objects
+        .iter()
+        .find(|o| o.category == universal6d_pipeline::Category::Can)
+        .or(scene.objects.first())
+        .unwrap();
+    let r = est.reference(o.mesh.clone(), o.category.clone()).unwrap();
+    assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+    let diagonal = o.mesh.aabb().unwrap().diagonal();
+    let e = est.estimate(&scene.frame, &o.mask, &r).unwrap();
+    assert_eq!(e.pose.scale, r.normalization.scale);
+    assert!((e.pose.scale - diagonal).abs() < 1e-9 * diagonal);
+    let m = r.mesh_pose(&e.pose);
+    assert!((m.scale - 1.0).abs() < 1e-12, "{}", m.scale);
+    // Against the true rigid pose of the model (symmetric categories: the
+    // model's centre; others: the rotation too).
+    let c = o.mesh.aabb().unwrap().center();
+    let off = (m.apply(&c) - o.mesh_pose.apply(&c)).norm();
+    assert!(
+        off < 0.02,
+        "{off} m from the true centre ({:?})",
+        o.category
+    );
+    // The same model in millimetres is not a metric model (vertices are
+    // f32: the diagonals agree to about 1e-7).
+    let mm = o.mesh.transformed(
+        &Sim3::new(
+            nalgebra::Rotation3::identity(),
+            nalgebra::Vector3::zeros(),
+            1000.0,
+        )
+        .unwrap(),
+    );
+    let r = est.reference(mm, o.category.clone()).unwrap();
+    assert!(
+        matches!(r.warnings[..], [Warning::ImplausibleKnownSize { diagonal: d }] if (d / diagonal / 1000.0 - 1.0).abs() < 1e-5),
+        "{:?}",
+        r.warnings
+    );
+}

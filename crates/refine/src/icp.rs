@@ -4,7 +4,7 @@
 use nalgebra::Point3;
 use universal6d_core::{Mesh, Sim3};
 use universal6d_features3d::PointIndex;
-use universal6d_registration::umeyama;
+use universal6d_registration::{Umeyama, umeyama};
 
 use crate::{RefineError, RefineTarget, visible_vertices};
 
@@ -48,7 +48,17 @@ pub(crate) fn icp_trace(
         losses.push(loss);
         // A degenerate refit (coincident pairs) ends the iterations at the
         // last good pose rather than failing the baseline.
-        let Ok(next) = umeyama(&src, &dst, None) else {
+        // A known metric size: the rigid fit of the posed-scale points.
+        let next = if target.known_scale {
+            let scaled: Vec<Point3<f64>> = src.iter().map(|p| p * pose.scale).collect();
+            Umeyama::rigid().fit(&scaled, &dst, None).map(|r| Sim3 {
+                scale: pose.scale,
+                ..r
+            })
+        } else {
+            umeyama(&src, &dst, None)
+        };
+        let Ok(next) = next else {
             break;
         };
         let moved = (next.translation - pose.translation).norm()

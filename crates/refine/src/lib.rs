@@ -320,11 +320,17 @@ impl Refiner {
             let total = terms.total(&cfg.weights);
             losses.push(total);
             first.get_or_insert(terms);
+            // A known metric size: no per-axis scale, no deformation.
+            let shape = !target.known_scale;
             let lr = adam::Rates {
                 rotation: cfg.lr_rotation,
                 translation: cfg.lr_translation * coarse.scale,
-                scale: cfg.lr_scale,
-                deform: if cfg.deform { cfg.lr_deform } else { 0.0 },
+                scale: if shape { cfg.lr_scale } else { 0.0 },
+                deform: if cfg.deform && shape {
+                    cfg.lr_deform
+                } else {
+                    0.0
+                },
             };
             adam.step(&mut params, &grad, &lr);
             taken = step + 1;

@@ -66,6 +66,11 @@ pub struct RefineTarget {
     /// does not count them and the Chamfer term does not pull visible
     /// vertices that land on them.
     pub ignore: Vec<bool>,
+    /// The reference's metric size is known (it is this very object's CAD
+    /// model, in metres): refiners keep the coarse scale and the mesh's
+    /// shape, and fit the rigid pose only. `false` from
+    /// [`RefineTarget::from_frame`].
+    pub known_scale: bool,
 }
 
 impl RefineTarget {
@@ -106,6 +111,7 @@ impl RefineTarget {
             mask: crop.as_slice().to_vec(),
             depth,
             ignore: Vec::new(),
+            known_scale: false,
         })
     }
 

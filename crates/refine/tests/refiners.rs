@@ -96,6 +96,34 @@ macro_rules! refiner_suite {
             }
 
             #[test]
+            fn a_known_scale_is_kept_and_the_shape_not_changed() {
+                let (mesh, mut target) = clean();
+                target.known_scale = true;
+                let t = truth();
+                // Start at a wrong scale: a known size must not be refitted.
+                let start = Sim3::new(
+                    Rotation3::new(Vector3::new(0.0, 0.1, 0.0)) * t.rotation,
+                    t.translation + Vector3::new(0.01, 0.0, 0.0),
+                    t.scale * 1.1,
+                )
+                .unwrap();
+                let r = refiner().refine_pose(&mesh, &start, &target, None).unwrap();
+                assert_eq!(r.pose.scale, start.scale);
+                assert_eq!(r.axis_scale, Vector3::repeat(1.0));
+                assert_eq!(r.mesh.positions, mesh.positions);
+                // Without the flag the same start refits the scale.
+                target.known_scale = false;
+                let free = refiner().refine_pose(&mesh, &start, &target, None).unwrap();
+                let size = |r: &universal6d_refine::Refinement| r.pose.scale * r.axis_scale.max();
+                assert!(
+                    size(&free) < start.scale,
+                    "{} vs {}",
+                    size(&free),
+                    start.scale
+                );
+            }
+
+            #[test]
             fn deterministic() {
                 let (mesh, target) = clean();
                 let a = refiner()

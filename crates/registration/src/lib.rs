@@ -76,7 +76,7 @@ pub use estimator::{AnisotropicEstimator, Correspondence, SimilarityEstimator};
 pub use plane::{Plane, PlaneEstimator, SupportPlane, fit_plane, support_plane};
 pub use ransac::{
     Consensus, Estimator, InlierCount, Msac, RansacConfig, RansacResult, Sampler, Threshold,
-    UniformSampler, ransac, ransac_similarity,
+    UniformSampler, ransac, ransac_similarity, ransac_umeyama,
 };
 pub use solver::{Gnc, RansacUmeyama, Solution, Solver, check_input};
 pub use umeyama::{Umeyama, umeyama};

@@ -443,8 +443,22 @@ pub fn ransac_similarity(
     data: &[Correspondence],
     config: &RansacConfig,
 ) -> Result<RansacResult<Sim3>> {
+    ransac_umeyama(data, config, crate::Umeyama::similarity())
+}
+
+/// [`ransac_similarity`] with the Umeyama fit of `solver`: a similarity,
+/// or rigid ([`crate::Umeyama::rigid`]: scale 1, for a reference of known
+/// metric size).
+///
+/// # Errors
+/// As [`ransac`].
+pub fn ransac_umeyama(
+    data: &[Correspondence],
+    config: &RansacConfig,
+    solver: crate::Umeyama,
+) -> Result<RansacResult<Sim3>> {
     let mut sampler = UniformSampler::new(config.seed);
-    let estimator = SimilarityEstimator::packed(crate::Umeyama::similarity(), data);
+    let estimator = SimilarityEstimator::packed(solver, data);
     ransac(&estimator, &Msac, &mut sampler, data, config)
 }
 

@@ -12,9 +12,7 @@
 
 use universal6d_core::Sim3;
 
-use crate::{
-    Correspondence, RansacConfig, RegistrationError, Threshold, Umeyama, ransac_similarity,
-};
+use crate::{Correspondence, RansacConfig, RegistrationError, Threshold, Umeyama, ransac_umeyama};
 
 /// What a [`Solver`] found.
 #[derive(Debug, Clone, PartialEq)]
@@ -140,18 +138,32 @@ fn support(model: &Sim3, data: &[Correspondence], threshold: f64) -> (Vec<usize>
     (inliers, score)
 }
 
-/// RANSAC + Umeyama ([`ransac_similarity`]) behind [`Solver`].
+/// RANSAC + Umeyama ([`crate::ransac_similarity`], or rigid) behind [`Solver`].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[non_exhaustive]
 pub struct RansacUmeyama {
     /// The RANSAC settings (seed included).
     pub config: RansacConfig,
+    /// Fit rigid transforms (scale 1) instead of similarities: for a
+    /// reference whose metric size is known.
+    pub rigid: bool,
 }
 
 impl RansacUmeyama {
-    /// With these settings.
+    /// Similarities, with these settings.
     pub const fn new(config: RansacConfig) -> Self {
-        Self { config }
+        Self {
+            config,
+            rigid: false,
+        }
+    }
+
+    /// Rigid transforms (scale 1), with these settings.
+    pub const fn rigid(config: RansacConfig) -> Self {
+        Self {
+            config,
+            rigid: true,
+        }
     }
 }
 
@@ -161,8 +173,13 @@ impl Solver for RansacUmeyama {
     }
 
     fn solve(&self, data: &[Correspondence]) -> Result<Solution, RegistrationError> {
-        check_input(data, false)?;
-        let r = ransac_similarity(data, &self.config)?;
+        check_input(data, self.rigid)?;
+        let fit = if self.rigid {
+            Umeyama::rigid()
+        } else {
+            Umeyama::similarity()
+        };
+        let r = ransac_umeyama(data, &self.config, fit)?;
         Ok(Solution {
             model: r.model,
             inliers: r.inliers,

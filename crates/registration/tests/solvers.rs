@@ -184,3 +184,23 @@ fn gnc_settings_are_checked() {
         })
     ));
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    /// The rigid RANSAC (known metric size) recovers rigid motions exactly
+    /// and never fits a scale, even to a target that was scaled.
+    #[test]
+    fn rigid_ransac_recovers_rigid_motions_and_keeps_scale_one(t in arb_sim3(), src in arb_points()) {
+        let rigid = Sim3::rigid(t.rotation, t.translation);
+        let solver = RansacUmeyama::rigid(RansacConfig::default());
+        let s = solver.solve(&correspond(&src, &rigid)).unwrap();
+        let m = s.model.unwrap();
+        close(&m, &rigid, 1e-6)?;
+        prop_assert_eq!(m.scale, 1.0);
+        let scaled = solver.solve(&correspond(&src, &t)).unwrap();
+        if let Some(m) = scaled.model {
+            prop_assert_eq!(m.scale, 1.0);
+        }
+    }
+}

@@ -79,6 +79,11 @@ pub struct SceneObject {
     pub extents: Vector3<f64>,
     /// Whether the object was tilted off upright.
     pub tilted: bool,
+    /// The instance itself, in metres in its own frame (what a CAD model of
+    /// this very object would be; the BOP writer's model).
+    pub mesh: Mesh,
+    /// `mesh`'s frame to camera: a rigid transform (scale 1).
+    pub mesh_pose: Sim3,
     /// For a mug: whether its handle is visible (at least
     /// [`HANDLE_VISIBLE_PX`] pixels of it in the true mask), so that its full
     /// rotation is defined. `false` for other categories.
@@ -154,6 +159,8 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
     let table_tris = world.triangles.len() as u32;
     struct Placed {
         category: Category,
+        mesh: Mesh,
+        metric_to_world: Sim3,
         canon_to_world: Sim3,
         extents: Vector3<f64>,
         tris: std::ops::Range<u32>,
@@ -203,6 +210,8 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
         placed.push(Placed {
             category,
             canon_to_world: metric_to_world.compose(&canon_to_metric),
+            mesh: metric,
+            metric_to_world,
             extents: canon.extents(),
             tris,
             handle,
@@ -279,6 +288,8 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
             pose: world_to_cam.compose(&p.canon_to_world),
             extents: p.extents,
             tilted: p.tilted,
+            mesh: p.mesh,
+            mesh_pose: world_to_cam.compose(&p.metric_to_world),
             handle_visible,
         });
     }

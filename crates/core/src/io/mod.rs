@@ -1,4 +1,4 @@
-//! Loading meshes (OBJ with MTL textures, glTF 2.0 / GLB), colour and depth
+//! Loading meshes (OBJ with MTL textures, PLY, glTF 2.0 / GLB), colour and depth
 //! images (PNG, JPEG, 16-bit depth PNG), and NOCS-format instance masks and
 //! meta files.
 //!
@@ -9,17 +9,19 @@ mod gltf_io;
 mod image_io;
 mod nocs;
 mod obj;
+mod ply;
 
 pub use gltf_io::load_gltf;
 pub use image_io::{load_depth, load_rgb, save_rgb};
 pub use nocs::{NocsInstance, instance_masks, load_instance_ids, load_nocs_meta};
 pub use obj::load_obj;
+pub use ply::{load_ply, ply_bytes, save_ply};
 
 use std::path::Path;
 
 use crate::{CoreError, Mesh, Result};
 
-/// Loads a mesh, choosing the reader by extension (`.obj`, `.gltf`, `.glb`).
+/// Loads a mesh, choosing the reader by extension (`.obj`, `.ply`, `.gltf`, `.glb`).
 ///
 /// # Errors
 /// [`CoreError::MeshParse`] for an unknown extension or unparsable file,
@@ -29,7 +31,7 @@ pub fn load_mesh(path: impl AsRef<Path>) -> Result<Mesh> {
     if path.is_dir() {
         return Err(CoreError::MeshParse {
             path: path.to_path_buf(),
-            reason: "is a folder; expected a mesh file (.obj, .gltf or .glb)".into(),
+            reason: "is a folder; expected a mesh file (.obj, .ply, .gltf or .glb)".into(),
         });
     }
     let ext = path
@@ -39,9 +41,10 @@ pub fn load_mesh(path: impl AsRef<Path>) -> Result<Mesh> {
     match ext.as_deref() {
         Some("obj") => load_obj(path),
         Some("gltf" | "glb") => load_gltf(path),
+        Some("ply") => load_ply(path),
         _ => Err(CoreError::MeshParse {
             path: path.to_path_buf(),
-            reason: "unknown mesh format: use a .obj, .gltf or .glb file".into(),
+            reason: "unknown mesh format: use a .obj, .ply, .gltf or .glb file".into(),
         }),
     }
 }

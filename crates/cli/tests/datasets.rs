@@ -1,6 +1,7 @@
-//! `--shard i/n` and `eval merge`: a run split into shards and merged gives
-//! the same tables and the same per-object files as one run; missing and
-//! duplicated objects are reported.
+//! Datasets beyond one machine: `--shard i/n` and `eval merge` (a run
+//! split into shards and merged gives the same tables and the same
+//! per-object files as one run; missing and duplicated objects are
+//! reported), and the BOP layout (`synth bop`, `eval bop`).
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -202,4 +203,55 @@ fn merge_and_shard_errors_are_one_line() {
         "{}",
         text(&o.stderr)
     );
+}
+
+/// `synth bop` writes a BOP-layout dataset; `eval bop` estimates its
+/// targets, prints the baseline first and the three recalls, and writes a
+/// results CSV that passes the format check.
+#[test]
+fn synth_bop_then_eval_bop_writes_a_valid_results_file() {
+    let root = scratch_dir("cli-bop").unwrap();
+    let data = root.join("data");
+    let o = cli()
+        .args(["synth", "bop", "--seed", "5", "--scenes", "1", "--output"])
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(text(&o.stdout).contains("in BOP layout: 1 scenes"), "{}", text(&o.stdout));
+    let csv = root.join("out.csv");
+    let o = cli()
+        .args(["eval", "bop", "--features", "descriptor", "--no-refine", "--iterations", "1", "--root"])
+        .arg(&data)
+        .arg("--targets")
+        .arg(data.join("test_targets_bop19.json"))
+        .arg("--output")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let out = text(&o.stdout);
+    assert!(o.status.success(), "{out}\n{}", text(&o.stderr));
+    let first = out
+        .lines()
+        .find(|l| l.starts_with("| ") && !l.starts_with("| method"))
+        .unwrap();
+    assert!(first.starts_with("| trivial baseline (model box) |"), "{first}");
+    assert!(out.contains("| AR | AR_VSD | AR_MSSD | AR_MSPD |"), "{out}");
+    assert!(out.contains("passes the BOP results format check"), "{out}");
+    let written = std::fs::read_to_string(&csv).unwrap();
+    let n = universal6d_bop::check_results_csv(&written).unwrap();
+    let targets: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("test_targets_bop19.json")).unwrap())
+            .unwrap();
+    assert_eq!(n, targets.as_array().unwrap().len());
+    // A missing dataset is one line naming the folder.
+    let o = cli()
+        .args(["eval", "bop", "--features", "descriptor", "--root"])
+        .arg(root.join("nothing"))
+        .arg("--output")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).contains("no split folder"), "{}", text(&o.stderr));
 }
