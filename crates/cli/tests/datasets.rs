@@ -22,7 +22,13 @@ fn text(b: &[u8]) -> String {
 /// A small synthetic run (2 scenes, two perturbations, coarse stage only,
 /// the classical descriptor), into `out`, optionally one shard of it.
 fn bench(out: &Path, shard: Option<&str>) -> Output {
+    bench_with(out, shard, &[])
+}
+
+/// [`bench`] with environment variables set.
+fn bench_with(out: &Path, shard: Option<&str>, env: &[(&str, &str)]) -> Output {
     let mut c = cli();
+    c.envs(env.iter().copied());
     c.args([
         "bench",
         "synthetic",
@@ -95,30 +101,14 @@ fn shards_merged_equal_one_run_and_gaps_are_reported() {
     assert!(text(&shard_out.stdout).contains(", shard 0/3, "));
     bench(&s1, Some("1/3"));
     // The last shard from a Slurm job array's environment.
-    let mut c = cli();
-    c.args([
-        "bench",
-        "synthetic",
-        "--scenes",
-        "2",
-        "--seed",
-        "5",
-        "--features",
-        "descriptor",
-        "--no-refine",
-        "--iterations",
-        "1",
-        "--perturb",
-        "none,occlude=0.35",
-        "--shard",
-        "auto",
-        "--output",
-    ])
-    .arg(&s2)
-    .env("SLURM_ARRAY_TASK_ID", "2")
-    .env("SLURM_ARRAY_TASK_COUNT", "3");
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    bench_with(
+        &s2,
+        Some("auto"),
+        &[
+            ("SLURM_ARRAY_TASK_ID", "2"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+        ],
+    );
 
     // Every object is in exactly one shard, and the files equal one run's
     // (timings aside): the estimates do not depend on which other objects
@@ -218,10 +208,23 @@ fn synth_bop_then_eval_bop_writes_a_valid_results_file() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", text(&o.stderr));
-    assert!(text(&o.stdout).contains("in BOP layout: 1 scenes"), "{}", text(&o.stdout));
+    assert!(
+        text(&o.stdout).contains("in BOP layout: 1 scenes"),
+        "{}",
+        text(&o.stdout)
+    );
     let csv = root.join("out.csv");
     let o = cli()
-        .args(["eval", "bop", "--features", "descriptor", "--no-refine", "--iterations", "1", "--root"])
+        .args([
+            "eval",
+            "bop",
+            "--features",
+            "descriptor",
+            "--no-refine",
+            "--iterations",
+            "1",
+            "--root",
+        ])
         .arg(&data)
         .arg("--targets")
         .arg(data.join("test_targets_bop19.json"))
@@ -235,14 +238,18 @@ fn synth_bop_then_eval_bop_writes_a_valid_results_file() {
         .lines()
         .find(|l| l.starts_with("| ") && !l.starts_with("| method"))
         .unwrap();
-    assert!(first.starts_with("| trivial baseline (model box) |"), "{first}");
+    assert!(
+        first.starts_with("| trivial baseline (model box) |"),
+        "{first}"
+    );
     assert!(out.contains("| AR | AR_VSD | AR_MSSD | AR_MSPD |"), "{out}");
     assert!(out.contains("passes the BOP results format check"), "{out}");
     let written = std::fs::read_to_string(&csv).unwrap();
     let n = universal6d_bop::check_results_csv(&written).unwrap();
-    let targets: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(data.join("test_targets_bop19.json")).unwrap())
-            .unwrap();
+    let targets: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(data.join("test_targets_bop19.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(n, targets.as_array().unwrap().len());
     // A missing dataset is one line naming the folder.
     let o = cli()
@@ -253,5 +260,9 @@ fn synth_bop_then_eval_bop_writes_a_valid_results_file() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(text(&o.stderr).contains("no split folder"), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("no split folder"),
+        "{}",
+        text(&o.stderr)
+    );
 }
