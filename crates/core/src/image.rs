@@ -233,7 +233,8 @@ impl Image<bool> {
 
     /// The mask grown (`r > 0`, dilation) or shrunk (`r < 0`, erosion) by
     /// `|r|` pixels with a square structuring element; pixels outside the
-    /// image count as unset. Separable: two 1D passes.
+    /// image count as unset. Separable: two 1D passes of windowed counts
+    /// (prefix sums), linear in the pixels for any radius.
     ///
     /// ```
     /// use universal6d_core::Mask;
@@ -248,28 +249,47 @@ impl Image<bool> {
         let (w, h) = (self.width as usize, self.height as usize);
         let k = r.unsigned_abs() as usize;
         let grow = r > 0;
-        let pass = |src: &[bool], len: usize, stride: usize, lines: usize, step: usize| {
-            let mut out = vec![false; src.len()];
-            for line in 0..lines {
-                let at = |i: usize| src[line * step + i * stride];
-                for i in 0..len {
-                    let (lo, hi) = (i.saturating_sub(k), i + k);
-                    let inside = hi < len && i >= k;
-                    out[line * step + i * stride] = if grow {
-                        (lo..=hi.min(len - 1)).any(at)
-                    } else {
-                        inside && (lo..=hi).all(at)
-                    };
-                }
+        // Each 1D pass counts the set pixels of every window from prefix
+        // sums: O(pixels) whatever the radius. A window is the pixels
+        // lo..=hi clipped to the line; erosion needs the whole unclipped
+        // window set (outside pixels count as unset).
+        let decide = |count: u32, i: usize, len: usize| {
+            if grow {
+                count > 0
+            } else {
+                i >= k && i + k < len && count as usize == 2 * k + 1
             }
-            out
         };
-        let rows = pass(&self.data, w, 1, h, w);
-        let both = pass(&rows, h, w, w, 1);
+        let mut rows = vec![false; w * h];
+        let mut prefix = vec![0u32; w + 1];
+        for v in 0..h {
+            let line = &self.data[v * w..(v + 1) * w];
+            for (u, b) in line.iter().enumerate() {
+                prefix[u + 1] = prefix[u] + u32::from(*b);
+            }
+            for u in 0..w {
+                let (lo, hi) = (u.saturating_sub(k), (u + k).min(w - 1));
+                rows[v * w + u] = decide(prefix[hi + 1] - prefix[lo], u, w);
+            }
+        }
+        // Columns: prefix sums over rows, kept row-major (cache friendly).
+        let mut cols = vec![0u32; (h + 1) * w];
+        for v in 0..h {
+            for u in 0..w {
+                cols[(v + 1) * w + u] = cols[v * w + u] + u32::from(rows[v * w + u]);
+            }
+        }
+        let mut data = vec![false; w * h];
+        for v in 0..h {
+            let (lo, hi) = (v.saturating_sub(k), (v + k).min(h - 1));
+            for u in 0..w {
+                data[v * w + u] = decide(cols[(hi + 1) * w + u] - cols[lo * w + u], v, h);
+            }
+        }
         Mask {
             width: self.width,
             height: self.height,
-            data: both,
+            data,
         }
     }
 
@@ -389,10 +409,10 @@ mod tests {
         /// The separable growth equals the direct square-window definition.
         #[test]
         fn grown_matches_the_window_definition(
-            bits in proptest::collection::vec(any::<bool>(), 9 * 7),
-            r in -3i32..=3,
+            bits in (0.05f64..0.95).prop_flat_map(|p| proptest::collection::vec(prop::bool::weighted(p), 13 * 11)),
+            r in -7i32..=7,
         ) {
-            let m = Mask::from_vec(9, 7, bits).unwrap();
+            let m = Mask::from_vec(13, 11, bits).unwrap();
             let g = m.grown(r);
             let k = i64::from(r.abs());
             for (u, v, &got) in g.enumerate() {
