@@ -274,6 +274,7 @@ pub fn eval_bop(
 
 fn refine_label(m: &MethodArgs) -> String {
     match refinement(m) {
+        Ok(Some(r)) if r.refiner.name() == "icp" => " + ICP (rigid)".into(),
         Ok(Some(r)) => format!(" + {}", r.refiner.name()),
         _ => String::new(),
     }

@@ -117,6 +117,18 @@ pub enum Features {
     Descriptor,
 }
 
+impl MethodArgs {
+    /// The refiner: `--refiner`, else scaled ICP with a known scale (rigid
+    /// there) and Adam otherwise.
+    pub fn refiner(&self) -> RefinerChoice {
+        self.refiner.unwrap_or(if self.known_scale {
+            RefinerChoice::Icp
+        } else {
+            RefinerChoice::Adam
+        })
+    }
+}
+
 /// Settings shared by every command that estimates.
 #[derive(Debug, Clone, Args)]
 pub struct MethodArgs {
@@ -169,9 +181,11 @@ pub struct MethodArgs {
     /// The coarse stage's similarity solver.
     #[arg(long, value_enum, default_value_t = SolverChoice::Ransac)]
     pub solver: SolverChoice,
-    /// The refinement after the coarse stage.
-    #[arg(long, value_enum, default_value_t = RefinerChoice::Adam)]
-    pub refiner: RefinerChoice,
+    /// The refinement after the coarse stage (default: adam; with
+    /// `--known-scale`, icp, which is rigid there: on the objects' own
+    /// models it beat adam on the dev frame and on 100 synthetic BOP scenes).
+    #[arg(long, value_enum)]
+    pub refiner: Option<RefinerChoice>,
     /// 3D features of the refinement's alignment loss L_g.
     #[arg(long, value_enum, default_value_t = Align::Fpfh)]
     pub align: Align,

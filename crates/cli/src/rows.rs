@@ -296,7 +296,7 @@ pub(crate) fn refinement(m: &MethodArgs) -> Result<Option<Refinement>, CliError>
     if m.no_refine {
         return Ok(None);
     }
-    match m.refiner {
+    match m.refiner() {
         RefinerChoice::None => Ok(None),
         RefinerChoice::Icp => Ok(Some(Refinement::icp())),
         RefinerChoice::Adam => {
@@ -453,6 +453,7 @@ pub(crate) fn rows(
     let mut main_row = 0;
     if let Some(r) = refinement(m)? {
         let what = match (r.refiner.name(), &r.setup.align) {
+            ("icp", _) if m.known_scale => "ICP (rigid: known scale)".to_string(),
             ("icp", _) => "scaled ICP".to_string(),
             (name, AlignSource::Lifted2d) => {
                 format!("refinement ({name}, L_g on lifted 2D features)")

@@ -227,7 +227,7 @@ pub fn estimate(a: &EstimateInputs, m: &MethodArgs) -> Result<(), CliError> {
         step(&format!(
             "estimating ({of}{} mask pixels; coarse stage{})",
             job.mask.count(),
-            if m.no_refine || m.refiner == RefinerChoice::None {
+            if m.no_refine || m.refiner() == RefinerChoice::None {
                 ""
             } else {
                 ", then refinement"

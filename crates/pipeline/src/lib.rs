@@ -370,7 +370,11 @@ pub struct EstimatorConfig {
     /// planning and the refinement's tolerances; the estimate's scale is
     /// then its metric diagonal, and [`ReferenceModel::mesh_pose`] gives the
     /// rigid pose of the mesh as loaded. A reference outside 1 cm to 5 m
-    /// across gets [`crate::Warning::ImplausibleKnownSize`].
+    /// across gets [`crate::Warning::ImplausibleKnownSize`]. With a known
+    /// scale, refine with [`ScaledIcp`] (rigid there) rather than the Adam
+    /// [`Refiner`]: on the objects' own models ICP kept the dev frame's
+    /// 5°2cm at 100 % where Adam tilted every object by 6–10°, and on 100
+    /// synthetic BOP scenes it gave AR 83.3 against 74.1.
     pub known_scale: bool,
 }
 

@@ -47,6 +47,10 @@ pub fn simplified_triangles(
 /// the budget (the mesh's topology, open borders or non-manifold edges,
 /// stopped the simplifier short) is replaced by meshoptimizer's sloppy
 /// simplifier, which ignores topology.
+/// How far above the budget a reference is clustered before the edge
+/// collapses (see `simplify`).
+const SLOPPY_FIRST: usize = 20;
+
 fn simplify(
     positions: &[nalgebra::Point3<f32>],
     triangles: &[[u32; 3]],
@@ -73,22 +77,40 @@ fn simplify(
     };
     // Weld vertices at the same position, so that seams are not borders the
     // simplifier must keep.
-    let mut first: std::collections::HashMap<[u32; 3], u32> = std::collections::HashMap::new();
-    let welded: Vec<u32> = positions
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            *first
-                .entry([p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
-                .or_insert(i as u32)
-        })
-        .collect();
+    // Sorting by (bits, index) puts each position's first vertex first: the
+    // same map as a hash of first occurrences, without the hashing (a
+    // million-vertex scan hashed for 0.3 s).
+    let key = |i: usize| {
+        let p = positions[i];
+        [p.x.to_bits(), p.y.to_bits(), p.z.to_bits(), i as u32]
+    };
+    let mut order: Vec<[u32; 4]> = (0..positions.len()).map(key).collect();
+    order.sort_unstable();
+    let mut welded = vec![0u32; positions.len()];
+    let mut first = 0u32;
+    for (k, e) in order.iter().enumerate() {
+        if k == 0 || e[..3] != order[k - 1][..3] {
+            first = e[3];
+        }
+        welded[e[3] as usize] = first;
+    }
     let indices: Vec<u32> = triangles
         .iter()
         .flatten()
         .map(|&i| welded[i as usize])
         .collect();
     let target = max_triangles.max(1) * 3;
+    // A mesh far above the budget (a scan or CAD model of millions of
+    // triangles) is first clustered down to SLOPPY_FIRST times the budget
+    // (meshoptimizer's sloppy simplifier, linear in the triangles), so the
+    // edge collapses, which rank every edge, run on a mesh of that size.
+    let indices = if sloppy_fallback && indices.len() > SLOPPY_FIRST * target {
+        let coarse =
+            meshopt::simplify_sloppy(&indices, &adapter, SLOPPY_FIRST * target, max_error, None);
+        if coarse.is_empty() { indices } else { coarse }
+    } else {
+        indices
+    };
     let mut out = meshopt::simplify(
         &indices,
         &adapter,
@@ -189,6 +211,27 @@ mod tests {
             simplified_mesh(&s, s.triangles.len()).positions,
             s.positions
         );
+    }
+
+    #[test]
+    fn a_mesh_far_above_the_budget_is_clustered_first_and_keeps_its_shape() {
+        // 32k triangles to 400: 80 times the budget, past SLOPPY_FIRST.
+        let s = uv_sphere(1.0, 129, 128);
+        assert!(s.triangles.len() > SLOPPY_FIRST * 400);
+        let small = simplified_mesh(&s, 400);
+        assert!(small.triangles.len() <= 400, "{}", small.triangles.len());
+        assert!(small.triangles.len() >= 200, "{}", small.triangles.len());
+        small.validate().unwrap();
+        for p in &small.positions {
+            assert!((p.coords.norm() - 1.0).abs() < 1e-5, "{p}");
+        }
+        let b = small.aabb().unwrap();
+        for k in 0..3 {
+            assert!(
+                (b.max[k] - 1.0).abs() < 0.1 && (b.min[k] + 1.0).abs() < 0.1,
+                "{b:?}"
+            );
+        }
     }
 
     #[test]
