@@ -168,3 +168,37 @@ fn nocs_camera_frame_rgba_encodings() {
     assert_eq!(meta[0].category, Some(Category::Laptop));
     assert_eq!(meta[4].category, None);
 }
+
+/// The instance meshes are plain OBJ files (`v` and `f` lines only), which
+/// `load_obj` reads without tobj: the result equals tobj's reading of the
+/// same file (forced by an `l` line, which tobj ignores and the plain
+/// reader does not take).
+#[test]
+fn plain_obj_files_read_the_same_as_through_tobj() {
+    let root = require_data!();
+    let dir = root.join("nocs/obj_models/real_train");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "obj") {
+            continue;
+        }
+        let fast = load_mesh(&p).unwrap();
+        let forced = std::env::temp_dir().join(format!(
+            "u6d-forced-{}-{}",
+            std::process::id(),
+            p.file_name().unwrap().to_str().unwrap()
+        ));
+        let mut text = std::fs::read_to_string(&p).unwrap();
+        text += "\nl 1 2\n";
+        std::fs::write(&forced, text).unwrap();
+        let slow = load_mesh(&forced).unwrap();
+        let _ = std::fs::remove_file(&forced);
+        assert_eq!(fast.positions, slow.positions, "{}", p.display());
+        assert_eq!(fast.triangles, slow.triangles, "{}", p.display());
+        assert_eq!(fast.normals, slow.normals, "{}", p.display());
+        assert_eq!(fast.colors, slow.colors, "{}", p.display());
+        n += 1;
+    }
+    assert_eq!(n, 5);
+}

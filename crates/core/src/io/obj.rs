@@ -6,6 +6,75 @@ use nalgebra::{Point3, Vector3};
 use super::image_io::load_rgb;
 use crate::{CoreError, Mesh, Result, RgbImage};
 
+/// A plain OBJ (only `v x y z` and `f` lines with vertex indices, plus
+/// comments, blank, `s` lines, and `o`/`g` before the first face: what
+/// scanners and CAD exporters write for millions of triangles) read as
+/// tobj reads it (one model, polygons fanned, vertices in the order faces
+/// first use them, unused ones dropped), without tobj's hashing of every
+/// face corner. `None` for anything else, which tobj then reads (and
+/// reports).
+fn plain_obj(bytes: &[u8]) -> Option<tobj::Model> {
+    let text = std::str::from_utf8(bytes).ok()?;
+    let mut pos: Vec<f32> = Vec::new();
+    let mut corners: Vec<usize> = Vec::new();
+    let mut face: Vec<usize> = Vec::new();
+    let mut name = None;
+    for line in text.lines() {
+        let mut w = line.split_whitespace();
+        match w.next() {
+            None => {}
+            Some(t) if t.starts_with('#') => {}
+            Some("s") => {}
+            Some("o" | "g") if corners.is_empty() => {
+                name = Some(w.collect::<Vec<_>>().join(" "));
+            }
+            Some("v") => {
+                for _ in 0..3 {
+                    pos.push(w.next()?.parse().ok()?);
+                }
+                if w.next().is_some() {
+                    return None;
+                }
+            }
+            Some("f") => {
+                face.clear();
+                let n = pos.len() / 3;
+                for t in w {
+                    let i: i64 = t.parse().ok()?;
+                    let i = match i {
+                        1.. => usize::try_from(i - 1).ok()?,
+                        ..0 => n.checked_sub(usize::try_from(-i).ok()?)?,
+                        0 => return None,
+                    };
+                    face.push(i);
+                }
+                if face.len() < 3 {
+                    return None;
+                }
+                for k in 2..face.len() {
+                    corners.extend([face[0], face[k - 1], face[k]]);
+                }
+            }
+            Some(_) => return None,
+        }
+    }
+    let n = pos.len() / 3;
+    let mut remap = vec![u32::MAX; n];
+    let mut mesh = tobj::Mesh::default();
+    for &i in &corners {
+        let r = remap.get_mut(i)?;
+        if *r == u32::MAX {
+            *r = u32::try_from(mesh.positions.len() / 3).ok()?;
+            mesh.positions.extend_from_slice(&pos[3 * i..3 * i + 3]);
+        }
+        mesh.indices.push(*r);
+    }
+    Some(tobj::Model::new(
+        mesh,
+        name.unwrap_or_else(|| "unnamed_object".into()),
+    ))
+}
+
 /// Loads a Wavefront OBJ mesh with its MTL materials.
 ///
 /// All objects and groups of the file are merged into one [`Mesh`]
@@ -33,10 +102,14 @@ pub fn load_obj(path: impl AsRef<Path>) -> Result<Mesh> {
         ignore_points: true,
         ignore_lines: true,
     };
-    let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| CoreError::MeshParse {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+    let plain = std::fs::read(path).ok().and_then(|b| plain_obj(&b));
+    let (models, materials) = match plain {
+        Some(model) => (vec![model], Ok(Vec::new())),
+        None => tobj::load_obj(path, &opts).map_err(|e| CoreError::MeshParse {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?,
+    };
     let materials = materials.unwrap_or_default();
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
 
@@ -187,5 +260,62 @@ fn mean_texture_colour(dir: &Path, name: &str) -> [f32; 3] {
             sum.map(|s| (s / n) as f32)
         }
         _ => [1.0; 3],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn via_tobj(text: &str) -> tobj::Model {
+        let p = std::env::temp_dir().join(format!(
+            "u6d-plain-{}-{}.obj",
+            std::process::id(),
+            text.len()
+        ));
+        std::fs::write(&p, text).unwrap();
+        let opts = tobj::LoadOptions {
+            single_index: true,
+            triangulate: true,
+            ignore_points: true,
+            ignore_lines: true,
+        };
+        let (mut models, _) = tobj::load_obj(&p, &opts).unwrap();
+        let _ = std::fs::remove_file(&p);
+        assert_eq!(models.len(), 1);
+        models.remove(0)
+    }
+
+    #[test]
+    fn plain_files_read_as_tobj_reads_them() {
+        // Quads, a pentagon, negative indices, an unused vertex (7), a
+        // comment, smoothing and an object name before the faces.
+        let text = "# scan\no part\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0.5 1.5 0\nv 2 2 2\nv 9 9 9\ns off\nf 1 2 3 4\nf 4 3 -3 -4\nf 2 3 5 4 1\n\nf 6 1 2\n";
+        let ours = plain_obj(text.as_bytes()).unwrap();
+        let theirs = via_tobj(text);
+        assert_eq!(ours.mesh.positions, theirs.mesh.positions);
+        assert_eq!(ours.mesh.indices, theirs.mesh.indices);
+        assert!(ours.mesh.normals.is_empty() && ours.mesh.texcoords.is_empty());
+        assert_eq!(
+            ours.mesh.positions.len() / 3,
+            6,
+            "the unused vertex is dropped"
+        );
+    }
+
+    #[test]
+    fn anything_else_goes_to_tobj() {
+        for text in [
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n",
+            "v 0 0 0 1 0 0\nv 1 0 0 1 0 0\nv 0 1 0 1 0 0\nf 1 2 3\n",
+            "mtllib a.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\ng second\nf 3 2 1\n",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n",
+            "v 0 0 0\nv 1 0 0\nf 1 2\n",
+            "v 0 0 x\n",
+        ] {
+            assert!(plain_obj(text.as_bytes()).is_none(), "{text}");
+        }
     }
 }
