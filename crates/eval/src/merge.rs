@@ -51,11 +51,8 @@ impl Merged {
     }
 }
 
-/// The folders holding `gt.json` under `dir`: itself, or its subfolders.
-fn leaves(dir: &Path) -> Result<Vec<PathBuf>, EvalError> {
-    if dir.join("gt.json").is_file() {
-        return Ok(vec![dir.to_path_buf()]);
-    }
+/// The entries of `dir` that `keep`, sorted.
+fn listed(dir: &Path, keep: impl Fn(&Path) -> bool) -> Result<Vec<PathBuf>, EvalError> {
     let entries = std::fs::read_dir(dir).map_err(|source| EvalError::Io {
         path: dir.to_path_buf(),
         source,
@@ -63,9 +60,18 @@ fn leaves(dir: &Path) -> Result<Vec<PathBuf>, EvalError> {
     let mut out: Vec<PathBuf> = entries
         .filter_map(Result::ok)
         .map(|e| e.path())
-        .filter(|p| p.join("gt.json").is_file())
+        .filter(|p| keep(p))
         .collect();
     out.sort();
+    Ok(out)
+}
+
+/// The folders holding `gt.json` under `dir`: itself, or its subfolders.
+fn leaves(dir: &Path) -> Result<Vec<PathBuf>, EvalError> {
+    if dir.join("gt.json").is_file() {
+        return Ok(vec![dir.to_path_buf()]);
+    }
+    let out = listed(dir, |p| p.join("gt.json").is_file())?;
     if out.is_empty() {
         return Err(EvalError::Missing {
             path: dir.join("gt.json"),
@@ -77,22 +83,13 @@ fn leaves(dir: &Path) -> Result<Vec<PathBuf>, EvalError> {
 
 /// The `<id>.json` files of one folder, by id.
 fn estimates(dir: &Path) -> Result<BTreeMap<String, ObjectRecord>, EvalError> {
-    let entries = std::fs::read_dir(dir).map_err(|source| EvalError::Io {
-        path: dir.to_path_buf(),
-        source,
+    let paths = listed(dir, |p| {
+        p.extension().is_some_and(|x| x == "json")
+            && !matches!(
+                p.file_name().and_then(|n| n.to_str()),
+                Some("gt.json" | "run.json")
+            )
     })?;
-    let mut paths: Vec<PathBuf> = entries
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .filter(|p| {
-            p.extension().is_some_and(|x| x == "json")
-                && !matches!(
-                    p.file_name().and_then(|n| n.to_str()),
-                    Some("gt.json" | "run.json")
-                )
-        })
-        .collect();
-    paths.sort();
     let mut out = BTreeMap::new();
     for p in paths {
         let r: ObjectRecord = read_json(&p)?;
