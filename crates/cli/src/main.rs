@@ -186,6 +186,9 @@ pub struct MethodArgs {
     /// models it beat adam on the dev frame and on 100 synthetic BOP scenes).
     #[arg(long, value_enum)]
     pub refiner: Option<RefinerChoice>,
+    /// Adam steps of the refinement (the paper: 80).
+    #[arg(long, default_value_t = 80)]
+    pub refine_steps: usize,
     /// 3D features of the refinement's alignment loss L_g.
     #[arg(long, value_enum, default_value_t = Align::Fpfh)]
     pub align: Align,

@@ -307,6 +307,7 @@ pub(crate) fn refinement(m: &MethodArgs) -> Result<Option<Refinement>, CliError>
                 Align::None => AlignSource::None,
             };
             setup.config.silhouette_triangles = m.silhouette_triangles;
+            setup.config.steps = m.refine_steps;
             Refinement::adam(setup).map(Some)
         }
     }
@@ -431,6 +432,7 @@ pub(crate) fn rows(
         post.push((format!("{base} + scaled ICP"), Refinement::icp()));
         let mut full = RefinementSetup::default();
         full.config.silhouette_triangles = m.silhouette_triangles;
+        full.config.steps = m.refine_steps;
         let mut no_align = full.clone();
         no_align.align = AlignSource::None;
         post.push((
