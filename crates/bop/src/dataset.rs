@@ -330,13 +330,36 @@ impl BopDataset {
     /// # Errors
     /// [`BopError::Core`] naming the file.
     pub fn model(&self, obj_id: u32) -> Result<Mesh, BopError> {
-        let p = self
-            .root
-            .join("models")
-            .join(format!("obj_{obj_id:06}.ply"));
+        self.model_in("models", obj_id)
+    }
+
+    /// `<root>/<dir>/obj_<id:06>.ply`, millimetres, in metres.
+    fn model_in(&self, dir: &str, obj_id: u32) -> Result<Mesh, BopError> {
+        let p = self.root.join(dir).join(format!("obj_{obj_id:06}.ply"));
         let mm = load_mesh(&p)?;
         let to_m = Sim3::new(Rotation3::identity(), Vector3::zeros(), 1e-3)?;
         Ok(mm.transformed(&to_m))
+    }
+
+    /// The model the metrics use for `obj_id`, in metres:
+    /// `models_eval/obj_<id:06>.ply` when the dataset has it (bop_toolkit
+    /// evaluates on these uniformly resampled models), else
+    /// [`BopDataset::model`].
+    ///
+    /// # Errors
+    /// [`BopError::Core`] naming the file.
+    pub fn eval_model(&self, obj_id: u32) -> Result<Mesh, BopError> {
+        let dir = if self
+            .root
+            .join("models_eval")
+            .join(format!("obj_{obj_id:06}.ply"))
+            .is_file()
+        {
+            "models_eval"
+        } else {
+            "models"
+        };
+        self.model_in(dir, obj_id)
     }
 
     /// The image ids of a scene (the keys of its `scene_gt.json`), ascending.

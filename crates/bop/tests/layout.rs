@@ -104,6 +104,10 @@ fn a_hand_written_fixture_reads_in_metres() {
     assert_eq!(im.mask_visib(0).unwrap().count(), 100);
     let m = ds.model(7).unwrap();
     assert!((m.positions[1] - Point3::new(0.1, 0.0, 0.0)).norm() < 1e-7);
+    // Without models_eval/ the metrics use models/; with it, models_eval/.
+    assert_eq!(ds.eval_model(7).unwrap().positions, m.positions);
+    put(&root, "models_eval/obj_000007.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n50 0 0\n0 25 0\n3 0 1 2\n");
+    assert!((ds.eval_model(7).unwrap().positions[1] - Point3::new(0.05, 0.0, 0.0)).norm() < 1e-7);
     assert_eq!(
         ds.targets(None).unwrap(),
         vec![Target {

@@ -25,8 +25,8 @@ const REFERENCE_CACHE: usize = 16;
 /// One model, ready for estimating and scoring.
 struct Model {
     reference: ReferenceModel,
-    /// The model as given (metres): VSD renders it, MSSD/MSPD use its
-    /// vertices.
+    /// The model the metrics use (metres; `models_eval` when the dataset
+    /// has it): VSD renders it, MSSD/MSPD use its vertices.
     mesh: Mesh,
     pts: Vec<Point3<f64>>,
     syms: Vec<Sim3>,
@@ -142,14 +142,14 @@ pub fn eval_bop(
                             t.obj_id
                         ))
                     })?;
-                    let mesh = ds.model(t.obj_id)?;
                     let start = Instant::now();
-                    let reference = est.reference(mesh.clone(), category.clone())?;
+                    let reference = est.reference(ds.model(t.obj_id)?, category.clone())?;
                     onboarding_ms += start.elapsed().as_secs_f64() * 1e3;
                     builds += 1;
                     for w in &reference.warnings {
                         eprintln!("\nwarning: object {}: {w}", t.obj_id);
                     }
+                    let mesh = ds.eval_model(t.obj_id)?;
                     cache.insert(
                         t.obj_id,
                         Model {
