@@ -310,6 +310,11 @@ impl BopDataset {
         })
     }
 
+    /// The dataset root.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
     /// The scene ids, ascending.
     pub fn scenes(&self) -> &[u32] {
         &self.scenes

@@ -14,7 +14,9 @@
 //!   (`scene_id,im_id,obj_id,score,R,t,time`);
 //! * [`metrics`]: the BOP19 errors MSSD, MSPD and VSD (VSD rendered with
 //!   the project's CPU rasteriser) and their average recalls,
-//!   `AR = (AR_VSD + AR_MSSD + AR_MSPD) / 3`.
+//!   `AR = (AR_VSD + AR_MSSD + AR_MSPD) / 3`;
+//! * [`evaluate`]: any estimators (closures) run over a split's targets,
+//!   scored, with their results CSV rows.
 //!
 //! ```
 //! use universal6d_bop::metrics::{mssd, symmetries};
@@ -32,11 +34,13 @@
 //! ```
 
 mod dataset;
+mod evaluate;
 pub mod metrics;
 mod results;
 mod write;
 
 pub use dataset::{BopDataset, BopImage, ContinuousSymmetry, GtInstance, ModelInfo, Target};
+pub use evaluate::{Evaluation, Guess, Method, MethodResult, Query, evaluate};
 pub use results::{HEADER, ResultRow, check_results_csv, results_csv};
 pub use write::{
     DEPTH_SCALE_MM, MIN_VISIB_FRACT, Written, diameter, object_categories, write_synthetic,

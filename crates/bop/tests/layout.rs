@@ -200,3 +200,49 @@ proptest! {
         let _ = std::fs::remove_dir_all(&root);
     }
 }
+
+/// The evaluation loop on a written scene: the true pose scores AR 1, no
+/// estimate scores 0, and the rows carry each image's summed time.
+#[test]
+fn the_true_pose_scores_full_recall_and_none_scores_zero() {
+    let root = scratch("evaluate");
+    let w = write_synthetic(&root, "test", 7..8, &SceneConfig::default()).unwrap();
+    let ds = BopDataset::open(&root, "test").unwrap();
+    let targets = ds
+        .targets(Some(&root.join("test_targets_bop19.json")))
+        .unwrap();
+    let mut truth = |q: &universal6d_bop::Query<'_>| -> Result<_, BopError> {
+        Ok(Some(universal6d_bop::Guess {
+            pose: q.gt.pose,
+            score: 1.0,
+            ms: 250.0,
+        }))
+    };
+    let mut nothing = |_: &universal6d_bop::Query<'_>| -> Result<_, BopError> { Ok(None) };
+    let mut calls = 0;
+    let run = universal6d_bop::evaluate(
+        &ds,
+        &targets,
+        &mut [&mut truth, &mut nothing],
+        &mut |done, n| {
+            calls += 1;
+            assert_eq!((done, n), (1, 1));
+        },
+    )
+    .unwrap();
+    assert_eq!(calls, 1);
+    assert_eq!(run.categories.len(), w.targets);
+    let r = universal6d_bop::metrics::Recalls::new(&run.methods[0].errors);
+    assert_eq!((r.vsd, r.mssd, r.mspd), (1.0, 1.0, 1.0));
+    assert_eq!(
+        universal6d_bop::metrics::Recalls::new(&run.methods[1].errors).ar(),
+        0.0
+    );
+    assert!(run.methods[1].rows.is_empty());
+    let rows = &run.methods[0].rows;
+    assert_eq!(rows.len(), w.targets);
+    assert!(
+        rows.iter()
+            .all(|r| (r.time_s - 0.25 * w.targets as f64).abs() < 1e-12)
+    );
+}
