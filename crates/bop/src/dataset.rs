@@ -72,14 +72,14 @@ struct RawInfo {
     symmetries_continuous: Vec<RawContinuous>,
 }
 
-#[derive(Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 struct RawCamera {
     #[serde(rename = "cam_K")]
     cam_k: [f64; 9],
     depth_scale: f64,
 }
 
-#[derive(Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 struct RawGt {
     #[serde(rename = "cam_R_m2c")]
     cam_r_m2c: [f64; 9],
@@ -88,7 +88,7 @@ struct RawGt {
     obj_id: u32,
 }
 
-#[derive(Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 struct RawGtInfo {
     #[serde(default)]
     px_count_visib: Option<u64>,
@@ -178,7 +178,8 @@ pub struct BopDataset {
     scenes: Vec<u32>,
 }
 
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BopError> {
+/// Reads and parses one JSON file, naming it in the error.
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BopError> {
     let bytes = std::fs::read(path).map_err(|source| BopError::Io {
         path: path.to_path_buf(),
         source,
@@ -189,7 +190,8 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BopError>
     })
 }
 
-fn id(key: &str, path: &Path) -> Result<u32, BopError> {
+/// A JSON key (scene, image or object id) as an id.
+pub(crate) fn id(key: &str, path: &Path) -> Result<u32, BopError> {
     key.trim().parse().map_err(|_| BopError::Format {
         path: path.to_path_buf(),
         reason: format!("key {key:?} is not an id"),
@@ -367,14 +369,105 @@ impl BopDataset {
         self.model_in(dir, obj_id)
     }
 
+    /// A scene's annotation files, read once (`scene_camera.json`,
+    /// `scene_gt.json`, `scene_gt_info.json`): a scene of thousands of
+    /// images is parsed once, not once per image.
+    ///
+    /// # Errors
+    /// Unreadable or malformed files, naming them.
+    pub fn scene(&self, scene_id: u32) -> Result<BopScene, BopError> {
+        let dir = self.scene_dir(scene_id);
+        let info_path = dir.join("scene_gt_info.json");
+        let infos = if info_path.is_file() {
+            read_json(&info_path)?
+        } else {
+            BTreeMap::new()
+        };
+        Ok(BopScene {
+            scene_id,
+            cams: read_json(&dir.join("scene_camera.json"))?,
+            gts: read_json(&dir.join("scene_gt.json"))?,
+            infos,
+            dir,
+        })
+    }
+
     /// The image ids of a scene (the keys of its `scene_gt.json`), ascending.
     ///
     /// # Errors
-    /// As [`BopDataset::image`].
+    /// As [`BopDataset::scene`].
     pub fn images(&self, scene_id: u32) -> Result<Vec<u32>, BopError> {
-        let p = self.scene_dir(scene_id).join("scene_gt.json");
-        let gt: BTreeMap<String, serde_json::Value> = read_json(&p)?;
-        let mut ids = gt
+        self.scene(scene_id)?.images()
+    }
+
+    /// One image: colour, depth in metres, intrinsics and ground truth
+    /// ([`BopDataset::scene`], then [`BopScene::image`]).
+    ///
+    /// # Errors
+    /// [`BopError::Missing`], [`BopError::Format`] or [`BopError::Core`],
+    /// naming the file.
+    pub fn image(&self, scene_id: u32, im_id: u32) -> Result<BopImage, BopError> {
+        self.scene(scene_id)?.image(im_id)
+    }
+
+    /// The targets: `targets` (a `test_targets_bop19.json`) when given,
+    /// else every object of every image once per instance, sorted.
+    ///
+    /// # Errors
+    /// Unreadable or malformed files, naming them.
+    pub fn targets(&self, targets: Option<&Path>) -> Result<Vec<Target>, BopError> {
+        if let Some(p) = targets {
+            let mut t: Vec<Target> = read_json(p)?;
+            t.sort();
+            return Ok(t);
+        }
+        let mut out = Vec::new();
+        for &s in &self.scenes {
+            let scene = self.scene(s)?;
+            let p = scene.dir.join("scene_gt.json");
+            for (k, list) in &scene.gts {
+                let im_id = id(k, &p)?;
+                let mut counts: BTreeMap<u32, u32> = BTreeMap::new();
+                for g in list {
+                    *counts.entry(g.obj_id).or_default() += 1;
+                }
+                out.extend(counts.into_iter().map(|(obj_id, inst_count)| Target {
+                    scene_id: s,
+                    im_id,
+                    obj_id,
+                    inst_count,
+                }));
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+}
+
+/// One scene's annotations ([`BopDataset::scene`]).
+#[derive(Debug, Clone)]
+pub struct BopScene {
+    scene_id: u32,
+    dir: PathBuf,
+    cams: BTreeMap<String, RawCamera>,
+    gts: BTreeMap<String, Vec<RawGt>>,
+    infos: BTreeMap<String, Vec<RawGtInfo>>,
+}
+
+impl BopScene {
+    /// The scene id.
+    pub fn id(&self) -> u32 {
+        self.scene_id
+    }
+
+    /// The image ids (the keys of `scene_gt.json`), ascending.
+    ///
+    /// # Errors
+    /// A key that is not an id, naming the file.
+    pub fn images(&self) -> Result<Vec<u32>, BopError> {
+        let p = self.dir.join("scene_gt.json");
+        let mut ids = self
+            .gts
             .keys()
             .map(|k| id(k, &p))
             .collect::<Result<Vec<_>, _>>()?;
@@ -387,30 +480,24 @@ impl BopDataset {
     /// # Errors
     /// [`BopError::Missing`], [`BopError::Format`] or [`BopError::Core`],
     /// naming the file.
-    pub fn image(&self, scene_id: u32, im_id: u32) -> Result<BopImage, BopError> {
-        let dir = self.scene_dir(scene_id);
+    pub fn image(&self, im_id: u32) -> Result<BopImage, BopError> {
+        let dir = &self.dir;
         let key = im_id.to_string();
         let missing = |p: &Path, what: &str| BopError::Missing {
             path: p.to_path_buf(),
             hint: format!("no entry for image {im_id} ({what})"),
         };
         let cam_path = dir.join("scene_camera.json");
-        let mut cams: BTreeMap<String, RawCamera> = read_json(&cam_path)?;
-        let cam = cams
-            .remove(&key)
+        let cam = self
+            .cams
+            .get(&key)
             .ok_or_else(|| missing(&cam_path, "cam_K, depth_scale"))?;
         let gt_path = dir.join("scene_gt.json");
-        let mut gts: BTreeMap<String, Vec<RawGt>> = read_json(&gt_path)?;
-        let raw = gts
-            .remove(&key)
+        let raw = self
+            .gts
+            .get(&key)
             .ok_or_else(|| missing(&gt_path, "ground truth"))?;
-        let info_path = dir.join("scene_gt_info.json");
-        let infos: Vec<RawGtInfo> = if info_path.is_file() {
-            let mut all: BTreeMap<String, Vec<RawGtInfo>> = read_json(&info_path)?;
-            all.remove(&key).unwrap_or_default()
-        } else {
-            Vec::new()
-        };
+        let infos: &[RawGtInfo] = self.infos.get(&key).map_or(&[], Vec::as_slice);
         let name = format!("{im_id:06}");
         let color_path = ["rgb", "gray"]
             .iter()
@@ -426,7 +513,7 @@ impl BopDataset {
         let depth_path = dir.join("depth").join(format!("{name}.png"));
         if !(cam.depth_scale.is_finite() && cam.depth_scale > 0.0) {
             return Err(BopError::Format {
-                path: cam_path,
+                path: cam_path.clone(),
                 reason: format!(
                     "image {im_id}: depth_scale {} is not positive",
                     cam.depth_scale
@@ -456,44 +543,11 @@ impl BopDataset {
             })
             .collect::<Result<Vec<_>, BopError>>()?;
         Ok(BopImage {
-            scene_id,
+            scene_id: self.scene_id,
             im_id,
             frame,
             gts,
-            scene_dir: dir,
+            scene_dir: dir.clone(),
         })
-    }
-
-    /// The targets: `targets` (a `test_targets_bop19.json`) when given,
-    /// else every object of every image once per instance, sorted.
-    ///
-    /// # Errors
-    /// Unreadable or malformed files, naming them.
-    pub fn targets(&self, targets: Option<&Path>) -> Result<Vec<Target>, BopError> {
-        if let Some(p) = targets {
-            let mut t: Vec<Target> = read_json(p)?;
-            t.sort();
-            return Ok(t);
-        }
-        let mut out = Vec::new();
-        for &s in &self.scenes {
-            let p = self.scene_dir(s).join("scene_gt.json");
-            let gts: BTreeMap<String, Vec<RawGt>> = read_json(&p)?;
-            for (k, list) in gts {
-                let im_id = id(&k, &p)?;
-                let mut counts: BTreeMap<u32, u32> = BTreeMap::new();
-                for g in list {
-                    *counts.entry(g.obj_id).or_default() += 1;
-                }
-                out.extend(counts.into_iter().map(|(obj_id, inst_count)| Target {
-                    scene_id: s,
-                    im_id,
-                    obj_id,
-                    inst_count,
-                }));
-            }
-        }
-        out.sort();
-        Ok(out)
     }
 }

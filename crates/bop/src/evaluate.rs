@@ -11,7 +11,9 @@ use std::collections::BTreeMap;
 use universal6d_core::{Category, Mask, Mesh, Sim3};
 
 use crate::metrics::{PoseErrors, model_points, symmetries};
-use crate::{BopDataset, BopError, BopImage, GtInstance, MIN_VISIB_FRACT, ResultRow, Target};
+use crate::{
+    BopDataset, BopError, BopImage, BopScene, GtInstance, MIN_VISIB_FRACT, ResultRow, Target,
+};
 
 /// One instance to estimate.
 #[derive(Debug)]
@@ -99,8 +101,14 @@ pub fn evaluate<E: From<BopError>>(
         ..Evaluation::default()
     };
     let mut cache: BTreeMap<u32, Scored> = BTreeMap::new();
+    let mut scene: Option<BopScene> = None;
     for (done, ((scene_id, im_id), ts)) in images.iter().enumerate() {
-        let im = ds.image(*scene_id, *im_id)?;
+        // Images come sorted by scene: each scene's files are read once.
+        if scene.as_ref().is_none_or(|s| s.id() != *scene_id) {
+            scene = Some(ds.scene(*scene_id)?);
+        }
+        let Some(current) = &scene else { continue };
+        let im = current.image(*im_id)?;
         let k = *im.frame.intrinsics();
         let first_row: Vec<usize> = out.methods.iter().map(|m| m.rows.len()).collect();
         let mut image_ms = vec![0.0; methods.len()];

@@ -39,7 +39,9 @@ pub mod metrics;
 mod results;
 mod write;
 
-pub use dataset::{BopDataset, BopImage, ContinuousSymmetry, GtInstance, ModelInfo, Target};
+pub use dataset::{
+    BopDataset, BopImage, BopScene, ContinuousSymmetry, GtInstance, ModelInfo, Target,
+};
 pub use evaluate::{Evaluation, Guess, Method, MethodResult, Query, evaluate};
 pub use results::{HEADER, ResultRow, check_results_csv, results_csv};
 pub use write::{

@@ -18,6 +18,7 @@ use universal6d_render::{CpuRasterizer, Renderer};
 use universal6d_synth::{SceneConfig, generate};
 
 use crate::BopError;
+use crate::dataset::{id, read_json};
 
 /// Millimetres per depth unit of the written depth images.
 pub const DEPTH_SCALE_MM: f64 = 0.1;
@@ -276,20 +277,14 @@ pub fn object_categories(root: &Path) -> Result<BTreeMap<u32, Category>, BopErro
     if !p.is_file() {
         return Ok(BTreeMap::new());
     }
-    let bytes = std::fs::read(&p).map_err(io(&p))?;
-    let v: BTreeMap<String, Value> =
-        serde_json::from_slice(&bytes).map_err(|e| BopError::Format {
-            path: p.clone(),
-            reason: e.to_string(),
-        })?;
+    let v: BTreeMap<String, Value> = read_json(&p)?;
     v.into_iter()
         .map(|(k, e)| {
-            let id = k.parse::<u32>().map_err(|_| BopError::Format {
-                path: p.clone(),
-                reason: format!("key {k:?} is not an object id"),
-            })?;
             let c = e["category"].as_str().unwrap_or("other");
-            Ok((id, c.parse().unwrap_or(Category::Other(c.to_string()))))
+            Ok((
+                id(&k, &p)?,
+                c.parse().unwrap_or(Category::Other(c.to_string())),
+            ))
         })
         .collect()
 }

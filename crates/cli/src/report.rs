@@ -114,21 +114,30 @@ pub(crate) fn summary(
             &format!(" {} | {f:.0} | {o:.0} | {u:.2} |", t.failures),
         );
     }
-    s += &format!(
-        "\n(mean over categories; {}; flip: rotation error above {FLIP_DEG}°; mug handle°: median full rotation error of mugs whose handle is visible)\n",
-        IouMode::Corrected
-    );
+    s += &legend("");
     if let Some(main) = rows.get(main_row) {
         let mt = main.tally(p).unwrap_or(EMPTY);
-        s += &format!(
-            "\ntrivial baseline per category:\n{}\n{} per category:\n{}",
-            AccuracyTable::new(baseline, IouMode::Corrected).to_markdown("category"),
-            main.label,
-            AccuracyTable::new(&mt.results, IouMode::Corrected).to_markdown("category")
-        );
+        s += &per_category(baseline, &main.label, &mt.results);
         s += &stage_table(&main.label, &mt.timings, unit);
     }
     s
+}
+
+/// The note under a summary table (`extra` appended inside it).
+fn legend(extra: &str) -> String {
+    format!(
+        "\n(mean over categories; {}; flip: rotation error above {FLIP_DEG}°; mug handle°: median full rotation error of mugs whose handle is visible{extra})\n",
+        IouMode::Corrected
+    )
+}
+
+/// The baseline's and a method's per-category tables.
+fn per_category(baseline: &[ObjectResult], label: &str, results: &[ObjectResult]) -> String {
+    format!(
+        "\ntrivial baseline per category:\n{}\n{label} per category:\n{}",
+        AccuracyTable::new(baseline, IouMode::Corrected).to_markdown("category"),
+        AccuracyTable::new(results, IouMode::Corrected).to_markdown("category")
+    )
 }
 
 /// The mean time per object of each stage, in milliseconds and in units of
@@ -245,16 +254,9 @@ pub(crate) fn merged_summary(merged: &[Merged]) -> String {
             &AccuracyTable::new(&m.results, IouMode::Corrected),
             &format!(" {} | {} |", m.failures, m.missing.len()),
         );
-        s += &format!(
-            "\n(mean over categories; {}; flip: rotation error above {FLIP_DEG}°; mug handle°: median full rotation error of mugs whose handle is visible; missing objects count as misses)\n",
-            IouMode::Corrected
-        );
-        s += &format!(
-            "\ntrivial baseline per category:\n{}\n{} per category:\n{}\n",
-            AccuracyTable::new(&m.baseline, IouMode::Corrected).to_markdown("category"),
-            m.run.method,
-            AccuracyTable::new(&m.results, IouMode::Corrected).to_markdown("category")
-        );
+        s += &legend("; missing objects count as misses");
+        s += &per_category(&m.baseline, &m.run.method, &m.results);
+        s += "\n";
     }
     if merged.len() > 1 {
         let per: Vec<(String, &[ObjectResult], &[ObjectResult])> = merged

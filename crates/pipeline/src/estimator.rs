@@ -860,12 +860,12 @@ impl Estimator {
             Err(CorrespondError::EmptyMask("reference")) => return Ok(None),
             Err(e) => return Err(e.into()),
         };
-        let s0 = known.unwrap_or(1.0);
-        let corr: Vec<Correspondence> = lifted
-            .into_iter()
-            .map(Correspondence::from)
-            .map(|c| Correspondence::new(Point3::from(c.src.coords * s0), c.dst, c.weight))
-            .collect();
+        let mut corr: Vec<Correspondence> = lifted.into_iter().map(Correspondence::from).collect();
+        if let Some(s0) = known {
+            for c in &mut corr {
+                c.src.coords *= s0;
+            }
+        }
         let t = Instant::now();
         let default = if known.is_some() {
             RansacUmeyama::rigid(self.config.ransac)
@@ -885,7 +885,7 @@ impl Estimator {
         };
         Ok(r.model.map(|pose| ViewPose {
             pose: Sim3 {
-                scale: pose.scale * s0,
+                scale: pose.scale * known.unwrap_or(1.0),
                 ..pose
             },
             confidence: m.confidence,

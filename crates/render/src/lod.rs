@@ -225,10 +225,15 @@ mod tests {
         for p in &small.positions {
             assert!((p.coords.norm() - 1.0).abs() < 1e-5, "{p}");
         }
-        let b = small.aabb().unwrap();
+        assert_unit_box(&small, 0.1);
+    }
+
+    /// The mesh's box is the unit sphere's, within `tol` on every side.
+    fn assert_unit_box(m: &Mesh, tol: f64) {
+        let b = m.aabb().unwrap();
         for k in 0..3 {
             assert!(
-                (b.max[k] - 1.0).abs() < 0.1 && (b.min[k] + 1.0).abs() < 0.1,
+                (b.max[k] - 1.0).abs() < tol && (b.min[k] + 1.0).abs() < tol,
                 "{b:?}"
             );
         }
@@ -251,13 +256,7 @@ mod tests {
             assert!((p.coords.norm() - 1.0).abs() < 1e-5);
         }
         // Its box is the sphere's, within a few percent.
-        let b = small.aabb().unwrap();
-        for k in 0..3 {
-            assert!(
-                (b.max[k] - 1.0).abs() < 0.05 && (b.min[k] + 1.0).abs() < 0.05,
-                "{b:?}"
-            );
-        }
+        assert_unit_box(&small, 0.05);
     }
 
     #[test]
