@@ -16,6 +16,11 @@
 //!   10–70° elevation with up to ±45° roll; depth gets noise growing with
 //!   `z²`, random and edge dropouts and millimetre quantisation; masks are
 //!   dilated or eroded by up to 3 pixels;
+//! * [`Sequence`]: a seeded RGB-D sequence for tracking — one layout seen
+//!   by a camera on a smooth path (up to 30 degrees per second, 0.5-1.2 m),
+//!   optionally with an object turning on the table and an occluder
+//!   crossing the view; frames are rendered on demand with their ground
+//!   truth;
 //! * [`reference_instance`]: the reference mesh of a category — a
 //!   *different* instance with its own paint, normalised to the NOCS frame.
 //!
@@ -32,10 +37,12 @@
 
 mod paint;
 mod scene;
+mod sequence;
 mod shapes;
 
 pub use paint::{Paint, Pattern};
 pub use scene::{HANDLE_VISIBLE_PX, Scene, SceneConfig, SceneObject, generate, reference_instance};
+pub use sequence::{Sequence, SequenceConfig, SequenceFrame};
 pub use shapes::{instance, table};
 
 /// Errors of the generator.

@@ -107,14 +107,14 @@ pub struct Scene {
     pub camera: (f64, f64),
 }
 
-fn normal(rng: &mut impl Rng) -> f64 {
+pub(crate) fn normal(rng: &mut impl Rng) -> f64 {
     // Box-Muller.
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
     let u2: f64 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-fn range(rng: &mut impl Rng, (lo, hi): (f64, f64)) -> f64 {
+pub(crate) fn range(rng: &mut impl Rng, (lo, hi): (f64, f64)) -> f64 {
     if hi > lo {
         rng.random_range(lo..hi)
     } else {
@@ -138,41 +138,87 @@ fn append(acc: &mut Mesh, m: &Mesh) -> std::ops::Range<u32> {
     t0..acc.triangles.len() as u32
 }
 
-/// Generates the scene of `seed`.
-///
-/// # Errors
-/// [`SynthError`] for an invalid configuration (no categories, empty
-/// ranges) or a rendering failure.
-pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
+/// An object placed on the table.
+pub(crate) struct Placed {
+    pub(crate) category: Category,
+    /// The instance in metres, in its own frame.
+    pub(crate) mesh: Mesh,
+    /// Its rest pose on the table.
+    pub(crate) metric_to_world: Sim3,
+    pub(crate) canon_to_metric: Sim3,
+    pub(crate) extents: Vector3<f64>,
+    /// The handle's triangles within `mesh`.
+    pub(crate) handle: Option<std::ops::Range<u32>>,
+    pub(crate) tilted: bool,
+}
+
+/// The table and the objects on it, before any camera.
+pub(crate) struct Layout {
+    pub(crate) table: Mesh,
+    pub(crate) placed: Vec<Placed>,
+}
+
+/// The world mesh of a layout: the table, each object moved by its
+/// `motions` entry (world frame, identity when missing) and `extra`
+/// meshes already in world coordinates (occluders, never annotated).
+/// Returns the mesh, each object's triangle range and the table's triangles.
+pub(crate) struct World {
+    pub(crate) mesh: Mesh,
+    pub(crate) ranges: Vec<std::ops::Range<u32>>,
+    pub(crate) table_tris: u32,
+}
+
+impl Layout {
+    pub(crate) fn world(&self, motions: &[Sim3], extra: &[Mesh]) -> World {
+        let mut mesh = self.table.clone();
+        let table_tris = mesh.triangles.len() as u32;
+        let ranges = self
+            .placed
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let m = motions.get(i).copied().unwrap_or_else(Sim3::identity);
+                append(
+                    &mut mesh,
+                    &p.mesh.transformed(&m.compose(&p.metric_to_world)),
+                )
+            })
+            .collect();
+        for e in extra {
+            append(&mut mesh, e);
+        }
+        World {
+            mesh,
+            ranges,
+            table_tris,
+        }
+    }
+}
+
+fn check(cfg: &SceneConfig) -> Result<(), SynthError> {
     if cfg.categories.is_empty() || cfg.objects.0 == 0 || cfg.objects.1 < cfg.objects.0 {
         return Err(SynthError::Config(
             "need at least one category and 1 <= objects.0 <= objects.1".into(),
         ));
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ce4_e5ce_4e5c_e4e5);
+    Ok(())
+}
+
+/// Draws the table and 3-5 objects on free spots of it.
+pub(crate) fn layout(rng: &mut impl Rng, cfg: &SceneConfig) -> Result<Layout, SynthError> {
+    check(cfg)?;
     let count = rng.random_range(cfg.objects.0..=cfg.objects.1);
     let table_paint = Paint {
         pattern: crate::Pattern::Checker(1, 1),
-        ..Paint::random(&mut rng)
+        ..Paint::random(rng)
     };
-    let mut world = table(1.6, 16, &table_paint)?;
-    let table_tris = world.triangles.len() as u32;
-    struct Placed {
-        category: Category,
-        mesh: Mesh,
-        metric_to_world: Sim3,
-        canon_to_world: Sim3,
-        extents: Vector3<f64>,
-        tris: std::ops::Range<u32>,
-        handle: Option<std::ops::Range<u32>>,
-        tilted: bool,
-    }
+    let table = table(1.6, 16, &table_paint)?;
     let mut placed: Vec<Placed> = Vec::new();
     let mut footprints: Vec<(f64, f64, f64)> = Vec::new();
     for _ in 0..count {
         let category = cfg.categories[rng.random_range(0..cfg.categories.len())].clone();
-        let paint = Paint::random(&mut rng);
-        let (metric, handle) = instance_parts(&category, &mut rng, &paint)?;
+        let paint = Paint::random(rng);
+        let (metric, handle) = instance_parts(&category, rng, &paint)?;
         let (canon, canon_to_metric) = metric.normalized()?;
         let yaw = Rotation3::from_axis_angle(
             &Vector3::y_axis(),
@@ -182,7 +228,7 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
         let rot = if tilted {
             let a = rng.random_range(0.0..std::f64::consts::TAU);
             let axis = Unit::new_normalize(Vector3::new(a.cos(), 0.0, a.sin()));
-            Rotation3::from_axis_angle(&axis, range(&mut rng, cfg.tilt_deg).to_radians()) * yaw
+            Rotation3::from_axis_angle(&axis, range(rng, cfg.tilt_deg).to_radians()) * yaw
         } else {
             yaw
         };
@@ -203,40 +249,51 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
         });
         let Some((x, z)) = spot else { continue };
         footprints.push((x, z, radius));
-        let metric_to_world = Sim3::rigid(rot, Vector3::new(x, -lowest, z));
-        let mesh_world = metric.transformed(&metric_to_world);
-        let tris = append(&mut world, &mesh_world);
-        let handle = handle.map(|h| h.start + tris.start..h.end + tris.start);
         placed.push(Placed {
             category,
-            canon_to_world: metric_to_world.compose(&canon_to_metric),
             mesh: metric,
-            metric_to_world,
+            metric_to_world: Sim3::rigid(rot, Vector3::new(x, -lowest, z)),
+            canon_to_metric,
             extents: canon.extents(),
-            tris,
             handle,
             tilted,
         });
     }
-    // Camera.
-    let dist = range(&mut rng, cfg.distance);
-    let elev = range(&mut rng, cfg.elevation_deg);
-    let az = rng.random_range(0.0..std::f64::consts::TAU);
-    let roll = rng.random_range(-cfg.roll_deg..=cfg.roll_deg);
-    let target = Vector3::new(
-        rng.random_range(-0.05..0.05),
-        0.04,
-        rng.random_range(-0.05..0.05),
-    );
-    let (e, a) = (elev.to_radians(), az);
-    let eye = target + Vector3::new(e.cos() * a.sin(), e.sin(), e.cos() * a.cos()) * dist;
-    let world_to_cam = Sim3::rigid(
-        Rotation3::from_axis_angle(&Vector3::z_axis(), roll.to_radians()),
+    Ok(Layout { table, placed })
+}
+
+/// The world-to-camera transform of a camera `dist` from `target` at
+/// elevation `elev_deg`, azimuth `az_rad` and roll `roll_deg`.
+pub(crate) fn camera(
+    target: Vector3<f64>,
+    dist: f64,
+    elev_deg: f64,
+    az_rad: f64,
+    roll_deg: f64,
+) -> Result<Sim3, SynthError> {
+    let e = elev_deg.to_radians();
+    let eye = target + Vector3::new(e.cos() * az_rad.sin(), e.sin(), e.cos() * az_rad.cos()) * dist;
+    Ok(Sim3::rigid(
+        Rotation3::from_axis_angle(&Vector3::z_axis(), roll_deg.to_radians()),
         Vector3::zeros(),
     )
-    .compose(&look_at(eye, target, Vector3::y(), 1.0)?);
+    .compose(&look_at(eye, target, Vector3::y(), 1.0)?))
+}
+
+/// Renders `world` through `world_to_cam` and annotates the layout's
+/// objects (ids `<prefix><index>`, each moved by its `motions` entry);
+/// depth gets the sensor's noise and dropouts and masks their jitter.
+pub(crate) fn shoot(
+    layout: &Layout,
+    world: &World,
+    motions: &[Sim3],
+    world_to_cam: &Sim3,
+    cfg: &SceneConfig,
+    rng: &mut impl Rng,
+    prefix: &str,
+) -> Result<(RgbdFrame, Vec<SceneObject>), SynthError> {
     let k = cfg.intrinsics;
-    let r = CpuRasterizer::default().render(&world, &world_to_cam, &k)?;
+    let r = CpuRasterizer::default().render(&world.mesh, world_to_cam, &k)?;
     // Depth: noise growing with z^2, random and edge dropouts, mm quantisation.
     let (w, h) = (k.width, k.height);
     let clean = r.depth.clone();
@@ -258,19 +315,20 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
         if rng.random_bool(cfg.dropout.clamp(0.0, 1.0)) || (edge && rng.random_bool(0.5)) {
             return 0.0;
         }
-        let z = f64::from(d) + normal(&mut rng) * cfg.depth_noise * f64::from(d).powi(2);
+        let z = f64::from(d) + normal(rng) * cfg.depth_noise * f64::from(d).powi(2);
         ((z * 1000.0).round() / 1000.0).max(0.0) as f32
     });
     let frame = RgbdFrame::new(r.color, depth, k)?;
     let mut objects = Vec::new();
-    for (i, p) in placed.into_iter().enumerate() {
+    for (i, (p, tris)) in layout.placed.iter().zip(&world.ranges).enumerate() {
         let true_mask = r
             .triangle_id
-            .map(|t| *t != NO_TRIANGLE && *t >= table_tris && p.tris.contains(t));
+            .map(|t| *t != NO_TRIANGLE && *t >= world.table_tris && tris.contains(t));
         if true_mask.count() < cfg.min_visible_px {
             continue;
         }
         let handle_visible = p.handle.as_ref().is_some_and(|h| {
+            let h = h.start + tris.start..h.end + tris.start;
             r.triangle_id
                 .as_slice()
                 .iter()
@@ -280,19 +338,57 @@ pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
         });
         let j = cfg.mask_jitter_px as i32;
         let mask = true_mask.grown(rng.random_range(-j..=j));
+        let metric_to_world = motions
+            .get(i)
+            .copied()
+            .unwrap_or_else(Sim3::identity)
+            .compose(&p.metric_to_world);
         objects.push(SceneObject {
-            id: format!("s{seed}_{i}"),
-            category: p.category,
+            id: format!("{prefix}{i}"),
+            category: p.category.clone(),
             mask,
             true_mask,
-            pose: world_to_cam.compose(&p.canon_to_world),
+            pose: world_to_cam.compose(&metric_to_world.compose(&p.canon_to_metric)),
             extents: p.extents,
             tilted: p.tilted,
-            mesh: p.mesh,
-            mesh_pose: world_to_cam.compose(&p.metric_to_world),
+            mesh: p.mesh.clone(),
+            mesh_pose: world_to_cam.compose(&metric_to_world),
             handle_visible,
         });
     }
+    Ok((frame, objects))
+}
+
+/// Generates the scene of `seed`.
+///
+/// # Errors
+/// [`SynthError`] for an invalid configuration (no categories, empty
+/// ranges) or a rendering failure.
+pub fn generate(seed: u64, cfg: &SceneConfig) -> Result<Scene, SynthError> {
+    check(cfg)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ce4_e5ce_4e5c_e4e5);
+    let layout = layout(&mut rng, cfg)?;
+    // Camera.
+    let dist = range(&mut rng, cfg.distance);
+    let elev = range(&mut rng, cfg.elevation_deg);
+    let az = rng.random_range(0.0..std::f64::consts::TAU);
+    let roll = rng.random_range(-cfg.roll_deg..=cfg.roll_deg);
+    let target = Vector3::new(
+        rng.random_range(-0.05..0.05),
+        0.04,
+        rng.random_range(-0.05..0.05),
+    );
+    let world_to_cam = camera(target, dist, elev, az, roll)?;
+    let world = layout.world(&[], &[]);
+    let (frame, objects) = shoot(
+        &layout,
+        &world,
+        &[],
+        &world_to_cam,
+        cfg,
+        &mut rng,
+        &format!("s{seed}_"),
+    )?;
     Ok(Scene {
         seed,
         frame,
