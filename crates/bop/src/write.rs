@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde_json::{Value, json};
-use universal6d_core::io::{save_ply, save_rgb};
+use universal6d_core::io::{save_gray, save_ply, save_rgb};
 use universal6d_core::{Category, DepthImage, Intrinsics, Mask, Mesh, Sim3};
 use universal6d_render::{CpuRasterizer, Renderer};
 use universal6d_synth::{SceneConfig, generate};
@@ -53,53 +53,16 @@ fn write_json(path: &Path, v: &Value) -> Result<(), BopError> {
     std::fs::write(path, text + "\n").map_err(io(path))
 }
 
-fn save_gray<P: image::Pixel + image::PixelWithColorType>(
-    path: &Path,
-    w: u32,
-    h: u32,
-    data: Vec<P::Subpixel>,
-) -> Result<(), BopError>
-where
-    [P::Subpixel]: image::EncodableLayout,
-{
-    let img = image::ImageBuffer::<P, Vec<P::Subpixel>>::from_raw(w, h, data).ok_or_else(|| {
-        BopError::Format {
-            path: path.to_path_buf(),
-            reason: "buffer does not match the image size".into(),
-        }
-    })?;
-    img.save(path).map_err(|e| BopError::Format {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })
-}
-
 fn save_mask(path: &Path, m: &Mask) -> Result<(), BopError> {
-    let (w, h) = m.size();
-    let data = m
-        .as_slice()
-        .iter()
-        .map(|v| if *v { 255u8 } else { 0 })
-        .collect();
-    save_gray::<image::Luma<u8>>(path, w, h, data)
+    Ok(save_gray(&m.map(|v| if *v { 255u8 } else { 0 }), path)?)
 }
 
 fn save_depth(path: &Path, d: &DepthImage) -> Result<(), BopError> {
-    let (w, h) = d.size();
-    let data = d
-        .as_slice()
-        .iter()
-        .map(|z| {
-            if DepthImage::is_valid_depth(*z) && *z > 0.0 {
-                (f64::from(*z) * 1e3 / DEPTH_SCALE_MM)
-                    .round()
-                    .clamp(0.0, 65535.0) as u16
-            } else {
-                0
-            }
-        })
-        .collect();
-    save_gray::<image::Luma<u16>>(path, w, h, data)
+    Ok(universal6d_core::io::save_depth(
+        d,
+        path,
+        DEPTH_SCALE_MM * 1e-3,
+    )?)
 }
 
 /// `[x, y, w, h]` of a mask (`[-1, -1, -1, -1]` when empty, as BOP writes).

@@ -40,6 +40,13 @@
 //!    (crate `universal6d-refine`), with 3D features for the alignment loss
 //!    from FPFH, a point network or the lifted 2D features ([`AlignSource`]).
 //!
+//! 6. tracking over a sequence ([`Tracker`]; the paper only proposes it):
+//!    a full estimate on the first frame, then each frame warm-started
+//!    from the previous pose with a rigid point-to-plane ICP on the depth
+//!    near the object — no feature forward — and a depth-agreement check
+//!    that starts again from scratch when the object is lost. Later frames
+//!    need no mask.
+//!
 //! One crate is all an embedder needs: it re-exports the frames, meshes
 //! and their readers, [`Category`], [`Intrinsics`], [`Sim3`], the feature
 //! extractors and [`RansacConfig`]; feature `onnx` adds DINOv2
@@ -83,6 +90,7 @@ mod compare;
 mod cost;
 mod estimator;
 mod refinement;
+mod tracker;
 
 pub use backend::{Backend, ChosenBackend, DINOV2_BLOCK, DINOV2_INPUT, choose_backend, dinov2};
 
@@ -94,6 +102,7 @@ pub use estimator::{
     reference_warnings, upright_roll,
 };
 pub use refinement::{AlignSource, RefinementDiagnostics, RefinementSetup};
+pub use tracker::{TrackState, TrackStatus, TrackTimings, Tracker, TrackerConfig};
 pub use universal6d_refine::{
     LossWeights, PoseRefiner, RefineConfig, Refiner, SILHOUETTE_TRIANGLES, ScaledIcp,
 };

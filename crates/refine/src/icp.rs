@@ -116,3 +116,221 @@ fn trimmed_pairs(
     let (src, dst) = kept.iter().map(|x| (x.0, x.1)).unzip();
     Ok(Some((src, dst, loss)))
 }
+
+/// Points spread over a mesh's surface (in its own frame) with their
+/// triangles' normals: what point-to-plane ICP pairs target points with.
+/// Vertices alone are too sparse on boxes (a cuboid has 8) and their
+/// averaged normals are wrong at edges.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SurfaceSamples {
+    /// Positions.
+    pub points: Vec<Point3<f64>>,
+    /// Unit normals of the triangles they lie on.
+    pub normals: Vec<nalgebra::Vector3<f64>>,
+    /// The triangles they lie on.
+    pub triangles: Vec<u32>,
+}
+
+impl SurfaceSamples {
+    /// About `count` samples, each triangle getting a share proportional to
+    /// its area (at least its centroid), on a fixed barycentric pattern:
+    /// deterministic. Degenerate triangles are skipped.
+    pub fn new(mesh: &Mesh, count: usize) -> Self {
+        let tri = |t: &[u32; 3]| t.map(|i| mesh.positions[i as usize].cast::<f64>());
+        let areas: Vec<f64> = mesh
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = tri(t);
+                (b - a).cross(&(c - a)).norm() / 2.0
+            })
+            .collect();
+        let total: f64 = areas.iter().sum();
+        let mut out = Self {
+            points: Vec::with_capacity(count + mesh.triangles.len()),
+            normals: Vec::with_capacity(count + mesh.triangles.len()),
+            triangles: Vec::with_capacity(count + mesh.triangles.len()),
+        };
+        if total.is_nan() || total <= 0.0 {
+            return out;
+        }
+        for (ti, (t, area)) in mesh.triangles.iter().zip(&areas).enumerate() {
+            let [a, b, c] = tri(t);
+            let n = (b - a).cross(&(c - a));
+            if n.norm().is_nan() || n.norm() <= 0.0 {
+                continue;
+            }
+            let n = n.normalize();
+            // k x k grid of the triangle's sub-triangles' centroids.
+            let k = ((area / total * count as f64).sqrt().round() as usize).max(1);
+            for i in 0..k {
+                for j in 0..k - i {
+                    for up in [false, true] {
+                        if up && i + j + 1 >= k {
+                            continue;
+                        }
+                        let (u, v) = if up {
+                            (
+                                (i as f64 + 2.0 / 3.0) / k as f64,
+                                (j as f64 + 2.0 / 3.0) / k as f64,
+                            )
+                        } else {
+                            (
+                                (i as f64 + 1.0 / 3.0) / k as f64,
+                                (j as f64 + 1.0 / 3.0) / k as f64,
+                            )
+                        };
+                        out.points.push(a + (b - a) * u + (c - a) * v);
+                        out.normals.push(n);
+                        out.triangles.push(ti as u32);
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A model sample, its normal, its target point and their distance.
+type Pair = (Point3<f64>, nalgebra::Vector3<f64>, Point3<f64>, f64);
+
+/// Upsampling of the crop the point-to-plane fit tests visibility in.
+const VIS_UPSAMPLE: u32 = 4;
+
+/// Rigid point-to-plane ICP, the tracker's fit: each round pairs every
+/// target point with the nearest surface sample the camera sees (the
+/// posed mesh's z-buffer in [`RefineTarget::intrinsics`]), drops pairs
+/// farther than 2.5 times the median distance, and takes the damped
+/// Gauss-Newton step of `sum ((R q + t - p) . n)^2` over the kept pairs
+/// (`n` the sample's normal; rotation about the pairs' centroid,
+/// linearised), keeping the scale; `iterations` rounds, stopping when the
+/// step is below 1e-6 of the object's size. Returns the pose and the
+/// trimmed mean point-to-plane distance before each round.
+///
+/// # Errors
+/// [`RefineError::NoTarget`] with fewer than 6 target points; rendering
+/// errors.
+pub fn icp_point_to_plane(
+    mesh: &Mesh,
+    samples: &SurfaceSamples,
+    from: &Sim3,
+    target: &RefineTarget,
+    iterations: usize,
+) -> Result<(Sim3, Vec<f64>), RefineError> {
+    use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
+    use universal6d_render::CpuRasterizer;
+    if target.points.len() < 6 {
+        return Err(RefineError::NoTarget(
+            "point-to-plane ICP needs at least 6 target points".into(),
+        ));
+    }
+    // Visibility at 4 times the crop's resolution, so that small triangles
+    // own their pixels.
+    let t = &target.intrinsics;
+    let fine = t.crop_resize(
+        0,
+        0,
+        t.width,
+        t.height,
+        t.width * VIS_UPSAMPLE,
+        t.height * VIS_UPSAMPLE,
+    )?;
+    let k = &fine;
+    let size = from.scale * mesh.diagonal().max(1e-12);
+    // The target's own normals: a point pairs only with a sample whose
+    // surface faces the same way (within 60 degrees), so that a point near
+    // a thin part's edge does not pair across it.
+    let target_normals = universal6d_features3d::estimate_normals(
+        &target.points,
+        &PointIndex::new(&target.points),
+        10,
+        &Point3::origin(),
+    );
+    let mut pose = *from;
+    let mut losses = Vec::with_capacity(iterations);
+    for round in 0..iterations {
+        let vb = CpuRasterizer::default().rasterize(mesh, &pose, k)?;
+        // Seen: its own triangle is the nearest at its pixel, or a surface
+        // within 0.3 % of the object's size (a neighbour across an edge);
+        // the back of a thin part (a laptop's lid) is not.
+        let tolerance = 0.003 * size;
+        let seen: Vec<(Point3<f64>, Vector3<f64>)> = (0..samples.points.len())
+            .filter_map(|i| {
+                let q = pose.apply(&samples.points[i]);
+                let (x, y) = k.project(&q)?;
+                if x < 0.0 || y < 0.0 {
+                    return None;
+                }
+                let (x, y) = (x as u32, y as u32);
+                let z = f64::from(*vb.depth.get(x, y)?);
+                let own = vb.triangle_id.get(x, y) == Some(&samples.triangles[i]);
+                (z > 0.0 && (own || (q.z - z).abs() <= tolerance))
+                    .then(|| (q, pose.rotation * samples.normals[i]))
+            })
+            .collect();
+        if seen.len() < 6 {
+            break;
+        }
+        let seen_pts: Vec<Point3<f64>> = seen.iter().map(|x| x.0).collect();
+        let index = PointIndex::new(&seen_pts);
+        // (sample, its normal, target point, their distance)
+        let mut pairs: Vec<Pair> = target
+            .points
+            .iter()
+            .zip(&target_normals)
+            .filter_map(|(p, tn)| {
+                let j = index
+                    .nearest(p, 6)
+                    .into_iter()
+                    .find(|&j| seen[j].1.dot(tn).abs() >= 0.5)?;
+                let (q, n) = seen[j];
+                Some((q, n, *p, (q - p).norm()))
+            })
+            .collect();
+        if pairs.len() < 6 {
+            break;
+        }
+        let mut d: Vec<f64> = pairs.iter().map(|x| x.3).collect();
+        d.sort_by(f64::total_cmp);
+        // Coarse to fine: pairs up to 5 % of the object's size apart count
+        // at first (a start off along one face's normal must not lose that
+        // face), the floor halving every 3 rounds down to 2.5 medians.
+        let cut = (2.5 * d[d.len() / 2]).max(0.05 * size * 0.5f64.powi((round / 3) as i32));
+        pairs.retain(|x| x.3 <= cut);
+        if pairs.len() < 6 {
+            break;
+        }
+        let c = pairs.iter().map(|x| x.0.coords).sum::<Vector3<f64>>() / pairs.len() as f64;
+        let mut a = Matrix6::<f64>::zeros();
+        let mut b = Vector6::<f64>::zeros();
+        let mut loss = 0.0;
+        for (q, n, p, _) in &pairs {
+            let arm = (q.coords - c).cross(n);
+            let j = Vector6::new(arm.x, arm.y, arm.z, n.x, n.y, n.z);
+            let r = (q - p).dot(n);
+            a += j * j.transpose();
+            b += j * r;
+            loss += r.abs();
+        }
+        losses.push(loss / pairs.len() as f64);
+        // Damped (Levenberg-Marquardt): directions the surface does not
+        // constrain (a cylinder's spin, a plane's slide) take no step.
+        let damping = 1e-6 * a.trace() / 6.0 + 1e-12;
+        a += Matrix6::identity() * damping;
+        let Some(x) = a.cholesky().map(|ch| -ch.solve(&b)) else {
+            break;
+        };
+        let w = Vector3::new(x[0], x[1], x[2]);
+        let t = Vector3::new(x[3], x[4], x[5]);
+        let turn = Rotation3::new(w);
+        pose = Sim3 {
+            rotation: turn * pose.rotation,
+            translation: turn * (pose.translation - c) + c + t,
+            scale: pose.scale,
+        };
+        if t.norm() + w.norm() * size < 1e-6 * size {
+            break;
+        }
+    }
+    Ok((pose, losses))
+}

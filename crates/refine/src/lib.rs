@@ -33,6 +33,10 @@
 //! tangent gradient). [`Refiner::track`] is the tracking mode of the paper's
 //! "Limitations": refinement only, warm-started from the previous pose.
 //! [`icp_refine`] is the classical baseline the full refinement must beat.
+//! [`icp_point_to_plane`] (not in the paper) is the tracker's fit: rigid,
+//! each depth point against the plane of the nearest visible
+//! [`SurfaceSamples`] point facing the same way,
+//! `min Σ ((R q + t − p) · n)²` by damped Gauss-Newton.
 //!
 //! Both sit behind the [`PoseRefiner`] trait ([`Refiner`] and
 //! [`ScaledIcp`]), so that the pipeline's builder takes either, or a
@@ -45,7 +49,7 @@ mod mesh_reg;
 mod pose_refiner;
 mod problem;
 
-pub use icp::icp_refine;
+pub use icp::{SurfaceSamples, icp_point_to_plane, icp_refine};
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;
 pub use pose_refiner::{PoseRefiner, ScaledIcp};

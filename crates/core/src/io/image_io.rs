@@ -100,3 +100,83 @@ pub fn load_depth(path: impl AsRef<Path>, depth_scale: f32) -> Result<DepthImage
     };
     Image::from_vec(w, h, data)
 }
+
+fn save_luma<P: image::Pixel + image::PixelWithColorType>(
+    path: &Path,
+    (w, h): (u32, u32),
+    data: Vec<P::Subpixel>,
+) -> Result<()>
+where
+    [P::Subpixel]: image::EncodableLayout,
+{
+    let encode = |reason: String| CoreError::ImageEncode {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let img = image::ImageBuffer::<P, Vec<P::Subpixel>>::from_raw(w, h, data)
+        .ok_or_else(|| encode("buffer does not match the image size".into()))?;
+    img.save(path).map_err(|e| encode(e.to_string()))
+}
+
+/// Saves a depth image (metres) as a 16-bit PNG of `raw = depth / depth_scale`
+/// (the inverse of [`load_depth`]; 0.001 writes millimetres), rounded and
+/// clamped to 0..=65535; invalid depth becomes 0.
+///
+/// # Errors
+/// [`CoreError::InvalidSetting`] for a non-positive scale,
+/// [`CoreError::ImageEncode`] when writing fails.
+pub fn save_depth(depth: &DepthImage, path: impl AsRef<Path>, depth_scale: f64) -> Result<()> {
+    if !(depth_scale.is_finite() && depth_scale > 0.0) {
+        return Err(CoreError::InvalidSetting {
+            name: "depth scale",
+            value: depth_scale.to_string(),
+            expected: "a positive number of metres per depth unit (0.001 for millimetres)",
+        });
+    }
+    let data = depth
+        .as_slice()
+        .iter()
+        .map(|z| {
+            if DepthImage::is_valid_depth(*z) && *z > 0.0 {
+                (f64::from(*z) / depth_scale).round().clamp(0.0, 65535.0) as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    save_luma::<image::Luma<u16>>(path.as_ref(), depth.size(), data)
+}
+
+/// Saves an 8-bit single-channel image (an instance-id mask, as
+/// [`crate::io::load_instance_ids`] reads it) as PNG.
+///
+/// # Errors
+/// [`CoreError::ImageEncode`] when writing fails.
+pub fn save_gray(img: &Image<u8>, path: impl AsRef<Path>) -> Result<()> {
+    save_luma::<image::Luma<u8>>(path.as_ref(), img.size(), img.as_slice().to_vec())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_and_gray_images_round_trip() {
+        let dir = std::env::temp_dir().join(format!("u6d_depth_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let depth = Image::from_vec(3, 1, vec![0.5004f32, 0.0, 70.0]).unwrap();
+        let p = dir.join("d.png");
+        save_depth(&depth, &p, 0.001).unwrap();
+        // Millimetres, rounded; 0 stays invalid; beyond 65.535 m clamps.
+        assert_eq!(
+            load_depth(&p, 0.001).unwrap().as_slice(),
+            &[0.5, 0.0, 65.535]
+        );
+        assert!(save_depth(&depth, &p, 0.0).is_err());
+        let ids = Image::from_vec(2, 2, vec![0u8, 1, 2, 255]).unwrap();
+        let g = dir.join("m.png");
+        save_gray(&ids, &g).unwrap();
+        assert_eq!(crate::io::load_instance_ids(&g).unwrap(), ids);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

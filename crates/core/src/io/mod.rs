@@ -12,7 +12,7 @@ mod obj;
 mod ply;
 
 pub use gltf_io::load_gltf;
-pub use image_io::{load_depth, load_rgb, save_rgb};
+pub use image_io::{load_depth, load_rgb, save_depth, save_gray, save_rgb};
 pub use nocs::{NocsInstance, instance_masks, load_instance_ids, load_nocs_meta};
 pub use obj::load_obj;
 pub use ply::{load_ply, ply_bytes, save_ply};

@@ -1,0 +1,592 @@
+//! Tracking over RGB-D sequences (the paper proposes it, section 5, but
+//! gives no method): the first frame gets a full estimate; later frames
+//! start from the previous pose and fit it to the depth with a short rigid
+//! ICP — no feature forward while the object is still found. The shape and
+//! scale of the first frames are kept. A check of the fitted pose against
+//! the depth (a rendered surface in front of the observed one contradicts
+//! it; one behind it is occluded) decides when to start again from scratch.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{Point3, Vector3};
+use universal6d_core::{DepthImage, Mask, Mesh, RgbdFrame, Sim3};
+use universal6d_features3d::PointIndex;
+use universal6d_refine::{RefineTarget, SurfaceSamples, icp_point_to_plane};
+
+use crate::estimator::ms;
+use crate::{Estimator, PipelineError, PoseEstimate, ReferenceModel, Warning};
+
+/// Settings of the [`Tracker`]. The defaults were chosen on synthetic
+/// sequences (seeds 1000 on; the tracking benchmark uses 0-19).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct TrackerConfig {
+    /// Rigid ICP rounds per tracked frame.
+    pub icp_iterations: usize,
+    /// Most depth points fitted per frame.
+    pub max_points: usize,
+    /// Without a mask, the object is looked for within this many pixels of
+    /// its silhouette at the previous pose.
+    pub search_px: i32,
+    /// Depth points farther than this share of the object's size (its box
+    /// diagonal) from the surface at the previous pose are not the object
+    /// (the table, an occluder); at least 1 cm.
+    pub gate: f64,
+    /// A rendered surface within this many metres of the observed depth
+    /// agrees with it.
+    pub depth_tolerance_m: f64,
+    /// Below this share of agreeing pixels (among those that agree or are
+    /// contradicted, i.e. seen behind the surface) the object is lost and
+    /// estimated from scratch.
+    pub min_agreement: f64,
+    /// Below this share of the rendered silhouette seen (agreeing), the
+    /// object is hidden: the pose is kept, not re-estimated.
+    pub min_visible: f64,
+    /// With a mask: below this IoU between it and the visible silhouette
+    /// at the fitted pose, the object is lost.
+    pub min_mask_iou: f64,
+    /// Frames that get a full estimate, whose scale and shape are averaged
+    /// and then kept.
+    pub shape_frames: usize,
+    /// Side of the crop the agreement is measured in, pixels.
+    pub check_size: u32,
+    /// Surface samples of the reference the fit pairs depth points with.
+    pub samples: usize,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            icp_iterations: 10,
+            max_points: 600,
+            search_px: 8,
+            gate: 0.2,
+            depth_tolerance_m: 0.015,
+            min_agreement: 0.6,
+            min_visible: 0.15,
+            min_mask_iou: 0.3,
+            shape_frames: 1,
+            check_size: 64,
+            samples: 10000,
+        }
+    }
+}
+
+impl TrackerConfig {
+    fn validate(&self) -> Result<(), PipelineError> {
+        let bad =
+            |field, value: f64, hint| Err(PipelineError::InvalidConfig { field, value, hint });
+        if self.shape_frames == 0 {
+            return bad("shape_frames", 0.0, "at least 1 frame");
+        }
+        if self.check_size < 8 {
+            return bad(
+                "check_size",
+                f64::from(self.check_size),
+                "at least 8 pixels",
+            );
+        }
+        for (field, v) in [
+            ("gate", self.gate),
+            ("depth_tolerance_m", self.depth_tolerance_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, v, "a finite value > 0");
+            }
+        }
+        for (field, v) in [
+            ("min_agreement", self.min_agreement),
+            ("min_visible", self.min_visible),
+            ("min_mask_iou", self.min_mask_iou),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(field, v, "a share in [0, 1]");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What happened to the object in a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum TrackStatus {
+    /// A full estimate (the first frames).
+    Initialised,
+    /// Fitted from the previous pose, no forward pass.
+    Tracked,
+    /// Lost, then estimated from scratch.
+    Reinitialised,
+    /// Mostly hidden (occluded or out of view): the previous pose is kept.
+    Hidden,
+    /// Lost, and estimating from scratch did not find it either; the pose
+    /// is the best guess.
+    Lost,
+}
+
+/// Milliseconds of one tracked frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[non_exhaustive]
+pub struct TrackTimings {
+    /// The whole frame.
+    pub total_ms: f64,
+    /// Of which full estimates (first frames, re-initialisations).
+    pub estimate_ms: f64,
+}
+
+/// The tracker's output for one frame.
+#[derive(Debug, Clone)]
+#[non_exhaustive]
+pub struct TrackState {
+    /// Frames seen before this one.
+    pub frame: usize,
+    /// Object-to-camera similarity (of [`ReferenceModel::mesh`]).
+    pub pose: Sim3,
+    /// Object-frame box extents (the metric box is `pose.scale * extents`).
+    pub extents: Vector3<f64>,
+    /// What happened.
+    pub status: TrackStatus,
+    /// Share of the silhouette's pixels with depth at the pose that agree
+    /// with it, among those that agree or are contradicted.
+    pub agreement: f64,
+    /// Share of the silhouette seen (agreeing with the depth).
+    pub visible: f64,
+    /// The object's visible silhouette at the pose, in the frame: what the
+    /// next frame is searched around when it comes without a mask.
+    pub mask: Mask,
+    /// Re-initialisations so far.
+    pub reinitialisations: usize,
+    /// The full estimate, when one ran this frame.
+    pub estimate: Option<PoseEstimate>,
+    /// Timings.
+    pub timings: TrackTimings,
+    /// Suspicious inputs of the full estimates.
+    pub warnings: Vec<Warning>,
+}
+
+/// Shape and scale kept across frames.
+#[derive(Debug, Clone)]
+struct Shape {
+    /// The reference with the estimated per-axis scale.
+    mesh: Mesh,
+    /// Its surface samples (the fit's model points).
+    samples: Arc<SurfaceSamples>,
+    scale: f64,
+    extents: Vector3<f64>,
+    axis_scale: Vector3<f64>,
+    /// Estimates averaged.
+    count: usize,
+}
+
+/// Tracks one object over the frames of a sequence: a full estimate on
+/// the first frame(s), then a warm start from the previous pose with a
+/// short rigid ICP on the depth, and a check that triggers a new full
+/// estimate when the object is lost. Masks after the first frame are
+/// optional: without one, the object is looked for around its silhouette
+/// at the previous pose. Deterministic; `Send`.
+///
+/// ```
+/// use std::sync::Arc;
+/// use universal6d_pipeline::{Category, DenseDescriptor, Estimator, TrackStatus, Tracker};
+/// use universal6d_synth::{Sequence, SequenceConfig, reference_instance};
+///
+/// let estimator = Arc::new(Estimator::new(Arc::new(DenseDescriptor::default())));
+/// let mut cfg = SequenceConfig::default();
+/// cfg.frames = 3;
+/// let seq = Sequence::new(2, &cfg).unwrap();
+/// let first = seq.frame(0).unwrap();
+/// let object = &first.objects[0];
+/// let reference = estimator
+///     .reference(reference_instance(&object.category, 0).unwrap(), object.category.clone())?;
+/// let mut tracker = Tracker::new(estimator, reference);
+/// let s = tracker.track(&first.frame, Some(&object.mask))?;
+/// assert_eq!(s.status, TrackStatus::Initialised);
+/// // Later frames need no mask.
+/// let s = tracker.track(&seq.frame(1).unwrap().frame, None)?;
+/// assert_eq!(s.frame, 1);
+/// # Ok::<(), universal6d_pipeline::PipelineError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    estimator: Arc<Estimator>,
+    reference: Arc<ReferenceModel>,
+    config: TrackerConfig,
+    shape: Option<Shape>,
+    last: Option<(Sim3, Mask)>,
+    frames: usize,
+    reinitialisations: usize,
+}
+
+/// Rendered pixels of the object that agree with the observed depth, that
+/// are contradicted by it (the observed surface lies behind), and all
+/// rendered pixels.
+fn agreement(rendered: &DepthImage, observed: &[f32], tolerance: f64) -> (usize, usize, usize) {
+    let (mut agree, mut contra, mut all) = (0, 0, 0);
+    for (r, o) in rendered.as_slice().iter().zip(observed) {
+        if !DepthImage::is_valid_depth(*r) {
+            continue;
+        }
+        all += 1;
+        if !DepthImage::is_valid_depth(*o) {
+            continue;
+        }
+        let d = f64::from(*o) - f64::from(*r);
+        if d.abs() <= tolerance {
+            agree += 1;
+        } else if d > tolerance {
+            contra += 1;
+        }
+    }
+    (agree, contra, all)
+}
+
+impl Tracker {
+    /// A tracker of `reference` with `estimator` (which builds the full
+    /// estimates), with the default [`TrackerConfig`].
+    pub fn new(
+        estimator: impl Into<Arc<Estimator>>,
+        reference: impl Into<Arc<ReferenceModel>>,
+    ) -> Self {
+        Self {
+            estimator: estimator.into(),
+            reference: reference.into(),
+            config: TrackerConfig::default(),
+            shape: None,
+            last: None,
+            frames: 0,
+            reinitialisations: 0,
+        }
+    }
+
+    /// With `config`.
+    ///
+    /// # Errors
+    /// [`PipelineError::InvalidConfig`] naming the bad field.
+    pub fn with_config(mut self, config: TrackerConfig) -> Result<Self, PipelineError> {
+        config.validate()?;
+        self.config = config;
+        Ok(self)
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+
+    /// Starts from a known pose and size (another estimator's, or ground
+    /// truth) instead of a full estimate: the next frame is tracked from it.
+    /// `mask` is the object's mask in the frame of that pose.
+    pub fn start(&mut self, pose: Sim3, extents: Vector3<f64>, mask: Mask) {
+        self.shape = Some(Shape {
+            mesh: self.reference.mesh.clone(),
+            samples: Arc::new(SurfaceSamples::new(
+                &self.reference.mesh,
+                self.config.samples,
+            )),
+            scale: pose.scale,
+            extents,
+            axis_scale: Vector3::repeat(1.0),
+            count: self.config.shape_frames,
+        });
+        self.last = Some((pose, mask));
+        self.frames = 1;
+    }
+
+    /// Forgets the object: the next frame gets a full estimate.
+    pub fn reset(&mut self) {
+        self.shape = None;
+        self.last = None;
+        self.frames = 0;
+    }
+
+    /// Tracks the object in `frame`. `mask` is required on the first frame
+    /// (and after [`Tracker::reset`]); later it is optional.
+    ///
+    /// # Errors
+    /// [`PipelineError::EmptyMask`] when the first frame has no mask (or an
+    /// empty one); [`PipelineError::Core`] when the mask does not fit the
+    /// frame; the full estimate's errors.
+    pub fn track(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: Option<&Mask>,
+    ) -> Result<TrackState, PipelineError> {
+        let start = Instant::now();
+        if let Some(m) = mask {
+            frame.check_mask(m)?;
+        }
+        let index = self.frames;
+        let averaging = self
+            .shape
+            .as_ref()
+            .is_none_or(|s| s.count < self.config.shape_frames);
+        let mut state = match (&self.last, mask) {
+            (None, None) => return Err(PipelineError::EmptyMask),
+            (None, Some(m)) => self.initialise(frame, m, TrackStatus::Initialised)?,
+            (Some(_), Some(m)) if averaging => {
+                self.initialise(frame, m, TrackStatus::Initialised)?
+            }
+            (Some(_), _) => self.follow(frame, mask)?,
+        };
+        self.frames += 1;
+        state.frame = index;
+        state.reinitialisations = self.reinitialisations;
+        state.timings.total_ms = ms(start);
+        Ok(state)
+    }
+
+    /// A full estimate; its scale and shape are averaged into the kept
+    /// ones while fewer than `shape_frames` have been, else replaced by them.
+    fn initialise(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        status: TrackStatus,
+    ) -> Result<TrackState, PipelineError> {
+        let t = Instant::now();
+        let est = self.estimator.estimate(frame, mask, &self.reference)?;
+        let estimate_ms = ms(t);
+        let axis = est
+            .refinement
+            .as_ref()
+            .map_or(Vector3::repeat(1.0), |r| r.axis_scale);
+        let shape = match self.shape.take() {
+            Some(s) if s.count >= self.config.shape_frames => s,
+            Some(s) => {
+                let n = s.count as f64;
+                let mean = |a: f64, b: f64| (a * n + b) / (n + 1.0);
+                Shape {
+                    scale: mean(s.scale, est.pose.scale),
+                    extents: (s.extents * n + est.extents) / (n + 1.0),
+                    axis_scale: (s.axis_scale * n + axis) / (n + 1.0),
+                    count: s.count + 1,
+                    mesh: s.mesh,
+                    samples: s.samples,
+                }
+            }
+            None => Shape {
+                mesh: self.reference.mesh.clone(),
+                samples: Arc::new(SurfaceSamples::default()),
+                scale: est.pose.scale,
+                extents: est.extents,
+                axis_scale: axis,
+                count: 1,
+            },
+        };
+        let mut mesh = self.reference.mesh.clone();
+        for p in &mut mesh.positions {
+            p.coords.component_mul_assign(&shape.axis_scale.cast());
+        }
+        let samples = Arc::new(SurfaceSamples::new(&mesh, self.config.samples));
+        let shape = Shape {
+            mesh,
+            samples,
+            ..shape
+        };
+        let pose = Sim3 {
+            scale: shape.scale,
+            ..est.pose
+        };
+        let extents = shape.extents;
+        self.shape = Some(shape);
+        let (agree, visible, silhouette) = self.check(frame, &pose)?;
+        self.last = Some((pose, silhouette.clone()));
+        Ok(TrackState {
+            frame: 0,
+            pose,
+            extents,
+            status,
+            agreement: agree,
+            visible,
+            mask: silhouette,
+            reinitialisations: 0,
+            warnings: est.warnings.clone(),
+            estimate: Some(est),
+            timings: TrackTimings {
+                total_ms: 0.0,
+                estimate_ms,
+            },
+        })
+    }
+
+    /// Fits the previous pose to this frame, or starts again when lost.
+    fn follow(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: Option<&Mask>,
+    ) -> Result<TrackState, PipelineError> {
+        let (previous, silhouette) = self.last.clone().ok_or(PipelineError::EmptyMask)?;
+        let Some(shape) = self.shape.clone() else {
+            return Err(PipelineError::EmptyMask);
+        };
+        let cfg = self.config;
+        let region = match mask {
+            Some(m) => m.clone(),
+            None => silhouette.grown(cfg.search_px),
+        };
+        let fitted = self.fit(frame, &region, &shape, &previous)?;
+        let pose = fitted.unwrap_or(previous);
+        let (agree, visible, seen) = self.check(frame, &pose)?;
+        let mask_iou = match mask {
+            Some(m) => seen.iou(m)?,
+            None => 1.0,
+        };
+        let state = |status, pose, agreement, visible, mask| TrackState {
+            frame: 0,
+            pose,
+            extents: shape.extents,
+            status,
+            agreement,
+            visible,
+            mask,
+            reinitialisations: 0,
+            estimate: None,
+            timings: TrackTimings::default(),
+            warnings: Vec::new(),
+        };
+        let lost = agree < cfg.min_agreement || mask_iou < cfg.min_mask_iou;
+        if !lost && fitted.is_some() && visible >= cfg.min_visible {
+            self.last = Some((pose, seen.clone()));
+            return Ok(state(TrackStatus::Tracked, pose, agree, visible, seen));
+        }
+        if !lost {
+            // Hidden: keep the pose, and keep searching where it was seen.
+            return Ok(state(TrackStatus::Hidden, pose, agree, visible, silhouette));
+        }
+        // Lost: from scratch, on the given mask or the searched region's
+        // pixels near the object's depth.
+        let restart = match mask {
+            Some(m) => m.clone(),
+            None => self.near_depth(frame, &region, &previous)?,
+        };
+        if restart.count() < crate::MIN_MASK_PX {
+            return Ok(state(
+                TrackStatus::Lost,
+                previous,
+                agree,
+                visible,
+                silhouette,
+            ));
+        }
+        self.reinitialisations += 1;
+        match self.initialise(frame, &restart, TrackStatus::Reinitialised) {
+            Ok(s) if s.agreement >= cfg.min_agreement => {
+                let t = s.pose;
+                let refit = self.fit(frame, &restart, &shape, &t)?.unwrap_or(t);
+                let (agree, visible, seen) = self.check(frame, &refit)?;
+                self.last = Some((refit, seen.clone()));
+                Ok(TrackState {
+                    pose: refit,
+                    agreement: agree,
+                    visible,
+                    mask: seen,
+                    ..s
+                })
+            }
+            Ok(s) => {
+                self.last = Some((s.pose, s.mask.clone()));
+                Ok(TrackState {
+                    status: TrackStatus::Lost,
+                    ..s
+                })
+            }
+            Err(PipelineError::NoPose(_)) => Ok(state(
+                TrackStatus::Lost,
+                previous,
+                agree,
+                visible,
+                silhouette,
+            )),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Rigid ICP of `mesh` from `from` to the depth points in `region`
+    /// near the surface at `from`; `None` with too few such points.
+    fn fit(
+        &self,
+        frame: &RgbdFrame,
+        region: &Mask,
+        shape: &Shape,
+        from: &Sim3,
+    ) -> Result<Option<Sim3>, PipelineError> {
+        let cfg = self.config;
+        let mesh = &shape.mesh;
+        let posed: Vec<Point3<f64>> = mesh
+            .positions
+            .iter()
+            .map(|v| from.apply(&v.cast()))
+            .collect();
+        let index = PointIndex::new(&posed);
+        let gate = (cfg.gate * from.scale * mesh.diagonal()).max(0.01);
+        let k = frame.intrinsics();
+        let depth = frame.depth();
+        let near = Mask::from_fn(region.width(), region.height(), |u, v| {
+            let d = depth.get(u, v).copied().unwrap_or(0.0);
+            if !(region.get(u, v).copied().unwrap_or(false) && DepthImage::is_valid_depth(d)) {
+                return false;
+            }
+            let p = k.unproject_pixel(u, v, f64::from(d));
+            index
+                .nearest(&p, 1)
+                .first()
+                .is_some_and(|&j| (posed[j] - p).norm() <= gate)
+        });
+        if near.count() < crate::MIN_MASK_PX {
+            return Ok(None);
+        }
+        let target = RefineTarget::from_frame(frame, &near, cfg.check_size, cfg.max_points)?;
+        Ok(Some(
+            icp_point_to_plane(mesh, &shape.samples, from, &target, cfg.icp_iterations)?.0,
+        ))
+    }
+
+    /// Pixels of `region` whose depth lies within the object's depth range
+    /// at `pose`, widened by its size: where to look for it again.
+    fn near_depth(
+        &self,
+        frame: &RgbdFrame,
+        region: &Mask,
+        pose: &Sim3,
+    ) -> Result<Mask, PipelineError> {
+        let shape = self.shape.as_ref().ok_or(PipelineError::EmptyMask)?;
+        let size = pose.scale * shape.mesh.diagonal();
+        let zs = shape.mesh.positions.iter().map(|v| pose.apply(&v.cast()).z);
+        let (lo, hi) = zs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| {
+            (a.min(z), b.max(z))
+        });
+        let depth = frame.depth();
+        Ok(Mask::from_fn(region.width(), region.height(), |u, v| {
+            let d = f64::from(depth.get(u, v).copied().unwrap_or(0.0));
+            region.get(u, v).copied().unwrap_or(false) && d > lo - size && d < hi + size
+        }))
+    }
+
+    /// The pose against the depth: agreement, visible share, and the
+    /// silhouette's pixels not hidden by a nearer surface (in the frame).
+    fn check(&self, frame: &RgbdFrame, pose: &Sim3) -> Result<(f64, f64, Mask), PipelineError> {
+        let shape = self.shape.as_ref().ok_or(PipelineError::EmptyMask)?;
+        let k = frame.intrinsics();
+        let r = self.estimator.renderer.render(&shape.mesh, pose, k)?;
+        let tol = self.config.depth_tolerance_m;
+        let observed = frame.depth().as_slice();
+        let (agree, contra, all) = agreement(&r.depth, observed, tol);
+        let seen = Mask::from_fn(k.width, k.height, |u, v| {
+            let rd = r.depth.get(u, v).copied().unwrap_or(0.0);
+            if !DepthImage::is_valid_depth(rd) {
+                return false;
+            }
+            let o = frame.depth().get(u, v).copied().unwrap_or(0.0);
+            // Hidden where a nearer surface is observed.
+            !(DepthImage::is_valid_depth(o) && f64::from(o) < f64::from(rd) - tol)
+        });
+        // Nothing to compare (all hidden or without depth) contradicts nothing.
+        let share = |a: usize, b: usize, none| if b == 0 { none } else { a as f64 / b as f64 };
+        Ok((
+            share(agree, agree + contra, 1.0),
+            share(agree, all, 0.0),
+            seen,
+        ))
+    }
+}

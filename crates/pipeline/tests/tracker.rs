@@ -1,0 +1,161 @@
+//! The tracker on a synthetic sequence: warm starts without forwards, masks
+//! projected from its own estimate, re-initialisation when lost.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use universal6d_pipeline::{
+    Category, CropRect, DenseDescriptor, Estimator, FeatureExtractor, FeatureMap, Features2dError,
+    PipelineError, RgbImage, Sim3, TrackStatus, Tracker, TrackerConfig,
+};
+use universal6d_synth::{SceneObject, Sequence, SequenceConfig};
+
+/// The descriptor, counting its forwards.
+#[derive(Default)]
+struct Counting(DenseDescriptor, AtomicUsize);
+
+impl FeatureExtractor for Counting {
+    fn name(&self) -> &str {
+        "counting"
+    }
+    fn extract(
+        &self,
+        image: &RgbImage,
+        crop: Option<CropRect>,
+    ) -> Result<FeatureMap, Features2dError> {
+        self.1.fetch_add(1, Ordering::SeqCst);
+        self.0.extract(image, crop)
+    }
+}
+
+/// Rotation error (degrees; about the up axis only for the lathe
+/// categories) and translation error (metres) of `pose` against `gt`.
+fn errors(category: &Category, gt: &Sim3, pose: &Sim3) -> (f64, f64) {
+    let rot = if matches!(category, Category::Bottle | Category::Bowl | Category::Can) {
+        let (a, b) = (
+            gt.rotation * nalgebra::Vector3::y(),
+            pose.rotation * nalgebra::Vector3::y(),
+        );
+        a.angle(&b).to_degrees()
+    } else {
+        gt.rotation_angle_rad(pose).to_degrees()
+    };
+    (rot, (gt.translation - pose.translation).norm())
+}
+
+fn sequence(frames: usize, seed: u64) -> Sequence {
+    let mut cfg = SequenceConfig::default();
+    cfg.frames = frames;
+    cfg.occlusion_probability = 0.0;
+    cfg.motion_probability = 1.0;
+    Sequence::new(seed, &cfg).unwrap()
+}
+
+/// The exact shape as the reference: the tracker is then tested alone.
+fn own_reference(est: &Estimator, o: &SceneObject) -> universal6d_pipeline::ReferenceModel {
+    let canon = o.mesh.normalized().unwrap().0;
+    est.reference(canon, o.category.clone()).unwrap()
+}
+
+#[test]
+fn tracked_frames_follow_the_object_without_a_forward_or_a_mask() {
+    let counting = Arc::new(Counting::default());
+    let est = Arc::new(Estimator::new(counting.clone()));
+    let seq = sequence(25, 11);
+    let first = seq.frame(0).unwrap();
+    let mut trackers: Vec<(String, Category, Tracker)> = first
+        .objects
+        .iter()
+        .map(|o| {
+            let mut t = Tracker::new(est.clone(), own_reference(&est, o));
+            t.start(o.pose, o.extents, o.true_mask.clone());
+            (o.id.clone(), o.category.clone(), t)
+        })
+        .collect();
+    assert!(trackers.len() >= 3);
+    let before = counting.1.load(Ordering::SeqCst);
+    let mut worst = (0.0f64, 0.0f64);
+    let mut tracked = 0;
+    for i in 1..seq.len() {
+        let f = seq.frame(i).unwrap();
+        for (id, category, t) in &mut trackers {
+            let s = t.track(&f.frame, None).unwrap();
+            assert_eq!(s.frame, i);
+            let Some(gt) = f.objects.iter().find(|o| &o.id == id) else {
+                continue;
+            };
+            assert_eq!(s.status, TrackStatus::Tracked, "{id} frame {i}");
+            tracked += 1;
+            let (r, tr) = errors(category, &gt.pose, &s.pose);
+            worst = (worst.0.max(r), worst.1.max(tr));
+            // The projected mask is the object's.
+            assert!(s.mask.iou(&gt.true_mask).unwrap() > 0.7, "{id} frame {i}");
+        }
+    }
+    // No forward after the start, 24 frames of every object followed
+    // within 3 degrees and 1 cm.
+    assert_eq!(counting.1.load(Ordering::SeqCst), before);
+    assert!(tracked >= 24 * 3, "{tracked}");
+    assert!(worst.0 < 3.0 && worst.1 < 0.01, "worst {worst:?}");
+}
+
+#[test]
+fn a_lost_object_is_estimated_again_and_the_first_frame_needs_a_mask() {
+    let counting = Arc::new(Counting::default());
+    let est = Arc::new(Estimator::new(counting.clone()));
+    let seq = sequence(3, 12);
+    let f0 = seq.frame(0).unwrap();
+    let o = &f0.objects[0];
+    let mut t = Tracker::new(est.clone(), own_reference(&est, o));
+    assert!(matches!(
+        t.track(&f0.frame, None),
+        Err(PipelineError::EmptyMask)
+    ));
+    // Start 30 cm off: nothing agrees there, so the tracker starts again
+    // from scratch, with a forward, on the given mask.
+    let mut off = o.pose;
+    off.translation.x += 0.3;
+    t.start(off, o.extents, o.true_mask.clone());
+    let before = counting.1.load(Ordering::SeqCst);
+    let f1 = seq.frame(1).unwrap();
+    let gt = f1.objects.iter().find(|g| g.id == o.id).unwrap();
+    let s = t.track(&f1.frame, Some(&gt.mask)).unwrap();
+    assert!(counting.1.load(Ordering::SeqCst) > before);
+    assert_eq!(s.reinitialisations, 1);
+    assert!(s.estimate.is_some());
+    assert!(matches!(
+        s.status,
+        TrackStatus::Reinitialised | TrackStatus::Lost
+    ));
+    // Whatever the full estimate found, the kept scale is the start's.
+    assert_eq!(s.pose.scale, o.pose.scale);
+    // Bad settings are refused by name.
+    let mut bad = TrackerConfig::default();
+    bad.shape_frames = 0;
+    let e = Tracker::new(est.clone(), own_reference(&est, o)).with_config(bad);
+    assert!(e.unwrap_err().to_string().contains("shape_frames"));
+}
+
+#[test]
+fn the_tracker_is_send_and_deterministic() {
+    fn send<T: Send>(_: &T) {}
+    let est = Arc::new(Estimator::new(Arc::new(DenseDescriptor::default())));
+    let seq = sequence(6, 13);
+    let f0 = seq.frame(0).unwrap();
+    let o = &f0.objects[0];
+    let reference = Arc::new(own_reference(&est, o));
+    let run = || {
+        let mut t = Tracker::new(est.clone(), reference.clone());
+        send(&t);
+        let mut poses = vec![t.track(&f0.frame, Some(&o.mask)).unwrap().pose];
+        for i in 1..seq.len() {
+            poses.push(t.track(&seq.frame(i).unwrap().frame, None).unwrap().pose);
+        }
+        poses
+    };
+    let a = run();
+    let b = std::thread::scope(|sc| sc.spawn(run).join().unwrap());
+    assert_eq!(a, b);
+}

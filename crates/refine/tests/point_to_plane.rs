@@ -1,0 +1,134 @@
+//! Point-to-plane ICP (the tracker's fit) and the surface samples it
+//! pairs with: properties over random starts, categories and poses.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use nalgebra::{Rotation3, Unit, Vector3};
+use proptest::prelude::*;
+use universal6d_core::{Category, Intrinsics, Mesh, RgbdFrame, Sim3};
+use universal6d_refine::{RefineTarget, SurfaceSamples, icp_point_to_plane};
+use universal6d_render::{CpuRasterizer, Renderer};
+use universal6d_synth::reference_instance;
+
+fn target_of(mesh: &Mesh, gt: &Sim3) -> RefineTarget {
+    let k = Intrinsics::real275();
+    let r = CpuRasterizer::default().render(mesh, gt, &k).unwrap();
+    let frame = RgbdFrame::new(r.color, r.depth, k).unwrap();
+    let mut target = RefineTarget::from_frame(&frame, &r.mask, 64, 600).unwrap();
+    // Every masked point, edges included (the tracker gates its points in
+    // 3D instead of eroding the mask), evenly subsampled.
+    let all = frame.masked_points(&r.mask).unwrap();
+    let stride = all.len().div_ceil(600);
+    target.points = all.into_iter().step_by(stride).collect();
+    target
+}
+
+#[test]
+fn samples_cover_the_surface_by_area_with_unit_normals_on_it() {
+    // A unit cube (12 triangles, 8 vertices): samples on every face, none
+    // off the surface, normals along the axes.
+    let mesh = universal6d_render::testmesh::unit_cube();
+    let s = SurfaceSamples::new(&mesh, 1200);
+    assert!(
+        (1000..=1500).contains(&s.points.len()),
+        "{}",
+        s.points.len()
+    );
+    for (p, n) in s.points.iter().zip(&s.normals) {
+        assert!((n.norm() - 1.0).abs() < 1e-12);
+        let on_face = (0..3).any(|a| (p[a].abs() - 0.5).abs() < 1e-9 && n[a].abs() > 1.0 - 1e-12);
+        assert!(on_face, "{p:?} {n:?}");
+        assert!(p.coords.amax() <= 0.5 + 1e-9);
+    }
+    // Each of the 6 faces gets a sixth.
+    for a in 0..3 {
+        for side in [-0.5, 0.5] {
+            let on = s
+                .points
+                .iter()
+                .filter(|p| (p[a] - side).abs() < 1e-9)
+                .count();
+            assert!(
+                on * 6 > s.points.len() * 9 / 10 && on * 6 < s.points.len() * 11 / 10,
+                "{on}"
+            );
+        }
+    }
+    assert_eq!(SurfaceSamples::new(&mesh, 1200), s, "deterministic");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(12))]
+
+    /// From up to 3 degrees and 5 mm per axis off (a tracked frame's
+    /// offset), on noiseless depth, the fit puts the surface back where the
+    /// depth says: the target points are no farther from the fitted surface
+    /// than from the true one (+0.2 mm), with a falling loss and the scale
+    /// untouched. The lathe shapes' axes and centres, which their curved
+    /// surfaces determine, are back within 1 degree and 2 mm. Depth alone
+    /// does not determine the pose of every view (a mug whose handle is
+    /// hidden can spin; a laptop seen from behind or a camera seen side-on
+    /// is nearly a plate, free to turn and slide in its plane), so for the
+    /// other categories only the surface counts.
+    #[test]
+    fn converges_from_a_small_offset(
+        cat in 0usize..6,
+        ax in -1.0f64..1.0, ay in -1.0f64..1.0, az in 0.2f64..1.0,
+        deg in 0.5f64..3.0,
+        dx in -0.005f64..0.005, dy in -0.005f64..0.005, dz in -0.005f64..0.005,
+        yaw in 0.0f64..std::f64::consts::TAU,
+    ) {
+        let category = Category::nocs()[cat].clone();
+        let mesh = reference_instance(&category, 5).unwrap();
+        let gt = Sim3::new(
+            Rotation3::from_euler_angles(-0.5, yaw, 0.1),
+            Vector3::new(0.02, -0.01, 0.7),
+            0.2,
+        ).unwrap();
+        let target = target_of(&mesh, &gt);
+        let axis = Unit::new_normalize(Vector3::new(ax, ay, az));
+        let start = Sim3 {
+            rotation: Rotation3::from_axis_angle(&axis, deg.to_radians()) * gt.rotation,
+            translation: gt.translation + Vector3::new(dx, dy, dz),
+            scale: gt.scale,
+        };
+        let samples = SurfaceSamples::new(&mesh, 10000);
+        let (pose, losses) = icp_point_to_plane(&mesh, &samples, &start, &target, 30).unwrap();
+        prop_assert_eq!(pose.scale, gt.scale);
+        prop_assert!(losses.last().unwrap() < losses.first().unwrap());
+        let off = |p: &Sim3| surface_distance(&samples, p, &target.points);
+        prop_assert!(off(&pose) <= off(&gt) + 2e-4, "{}: {} m against {} m", category.name(), off(&pose), off(&gt));
+        if matches!(category, Category::Bottle | Category::Bowl | Category::Can) {
+            let t_err = (pose.translation - gt.translation).norm();
+            prop_assert!(t_err < 0.002, "{} translation {} m", category.name(), t_err);
+            let r_err = (gt.rotation * Vector3::y()).angle(&(pose.rotation * Vector3::y()));
+            prop_assert!(r_err.to_degrees() < 1.0, "{} axis {} deg", category.name(), r_err.to_degrees());
+        }
+    }
+}
+
+/// Mean distance from `points` to the nearest of the samples posed by `pose`.
+fn surface_distance(
+    samples: &SurfaceSamples,
+    pose: &Sim3,
+    points: &[nalgebra::Point3<f64>],
+) -> f64 {
+    let posed: Vec<_> = samples.points.iter().map(|p| pose.apply(p)).collect();
+    let index = universal6d_features3d::PointIndex::new(&posed);
+    points
+        .iter()
+        .map(|p| (posed[index.nearest(p, 1)[0]] - p).norm())
+        .sum::<f64>()
+        / points.len() as f64
+}
+
+#[test]
+fn too_few_points_is_a_typed_error() {
+    let mesh = reference_instance(&Category::Mug, 1).unwrap();
+    let gt = Sim3::new(Rotation3::identity(), Vector3::new(0.0, 0.0, 0.7), 0.2).unwrap();
+    let mut target = target_of(&mesh, &gt);
+    target.points.truncate(5);
+    let samples = SurfaceSamples::new(&mesh, 500);
+    let e = icp_point_to_plane(&mesh, &samples, &gt, &target, 5).unwrap_err();
+    assert!(e.to_string().contains("at least 6"), "{e}");
+}
