@@ -13,6 +13,11 @@
 //! * `universal6d eval bop`: a BOP-layout split with the objects' own
 //!   models: the BOP results CSV and the BOP19 recalls (VSD, MSSD, MSPD);
 //! * `universal6d synth bop`: generated scenes written in BOP layout;
+//! * `universal6d synth sequence`: a generated RGB-D sequence as a folder;
+//! * `universal6d track`: one object over a sequence folder (a mask for
+//!   the first frame only is enough), a JSON per frame and a strip picture;
+//! * `universal6d bench tracking`: the tracker against the per-frame
+//!   estimator on generated sequences;
 //! * `universal6d demo`: one generated scene end to end, per-object errors
 //!   and an overlay PNG with ground-truth (red) and estimated (green) boxes;
 //! * `universal6d models fetch|status|inspect`: the DINOv2 model cache
@@ -27,6 +32,7 @@ mod records;
 mod report;
 mod rows;
 mod runner;
+mod track;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -54,6 +60,11 @@ enum Command {
     Bench(BenchCommand),
     /// Run end to end on a generated scene and draw the boxes.
     Demo(DemoArgs),
+    /// Track one object over an RGB-D sequence folder (`NNNN_color.png`,
+    /// `NNNN_depth.png`, `NNNN_mask.png`): a full estimate on the first
+    /// frame, then warm starts without forward passes; one JSON per frame
+    /// and `strip.png`.
+    Track(TrackArgs),
     /// Write generated scenes in a dataset layout.
     #[command(subcommand)]
     Synth(SynthCommand),
@@ -81,6 +92,80 @@ enum SynthCommand {
         #[arg(long)]
         output: PathBuf,
     },
+    /// A generated RGB-D sequence as a folder `track` reads (camera on a
+    /// smooth path, sometimes a turning object or an occluder), with
+    /// `gt.json` and `sequence.json` (intrinsics, instance ids).
+    Sequence {
+        /// Seed of the sequence.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Frames (10 per second).
+        #[arg(long, default_value_t = 100)]
+        frames: usize,
+        /// Folder to write.
+        #[arg(long)]
+        output: PathBuf,
+    },
+}
+
+#[derive(Debug, Args)]
+struct TrackArgs {
+    /// The sequence folder.
+    #[arg(long)]
+    frames: PathBuf,
+    /// Reference mesh of the category (OBJ, PLY, glTF or GLB).
+    #[arg(long)]
+    reference: PathBuf,
+    /// Category of the object (symmetry handling).
+    #[arg(long, default_value = "other", value_parser = clap::builder::PossibleValuesParser::new(
+        ["bottle", "bowl", "camera", "can", "laptop", "mug", "other"]))]
+    category: String,
+    /// Intrinsics `fx,fy,cx,cy` (OpenCV convention).
+    #[arg(long)]
+    intrinsics: String,
+    /// Metres per depth unit.
+    #[arg(long, default_value_t = 0.001)]
+    depth_scale: f64,
+    /// Instance id of the object in the `NNNN_mask.png` files.
+    #[arg(long)]
+    mask_id: u8,
+    /// Masks to use: the first frame's only (later ones projected from the
+    /// tracker's own estimate), or every frame's.
+    #[arg(long, value_enum, default_value_t = track::MaskUse::First)]
+    masks: track::MaskUse,
+    /// Every k-th frame goes into `strip.png`.
+    #[arg(long, default_value_t = 10)]
+    strip_every: usize,
+    #[command(flatten)]
+    method: MethodArgs,
+    /// Output folder: `NNNN.json` per frame and `strip.png`.
+    #[arg(long)]
+    output: PathBuf,
+}
+
+#[derive(Debug, Args)]
+struct BenchTrackingArgs {
+    /// Seed of the first sequence.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Sequences.
+    #[arg(long, default_value_t = 20)]
+    sequences: u64,
+    /// Frames per sequence (10 per second).
+    #[arg(long, default_value_t = 100)]
+    frames: usize,
+    /// The per-frame estimator and the trivial baseline run on every k-th
+    /// frame (each costs a full estimate).
+    #[arg(long, default_value_t = 10)]
+    baseline_every: usize,
+    /// Masks given to the tracker after the first frame.
+    #[arg(long, value_enum, default_value_t = track::MaskUse::First)]
+    masks: track::MaskUse,
+    /// Write the first sequence's strip picture (every 10th frame, truth and tracker) here.
+    #[arg(long)]
+    strip: Option<PathBuf>,
+    #[command(flatten)]
+    method: MethodArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -370,6 +455,10 @@ struct EvalBopArgs {
 enum BenchCommand {
     /// Generated tabletop scenes with exact ground truth.
     Synthetic(BenchArgs),
+    /// Generated sequences: the tracker against the per-frame estimator
+    /// and the trivial baseline (accuracy per frame, errors, jitter,
+    /// re-initialisations, drift, time per frame).
+    Tracking(BenchTrackingArgs),
 }
 
 #[derive(Debug, Args)]
@@ -458,6 +547,36 @@ fn main() -> ExitCode {
             &a.table,
         ),
         Command::Demo(a) => runner::demo(a.seed, &a.method, &a.output),
+        Command::Track(a) => track::track(
+            &track::TrackInputs {
+                frames: a.frames,
+                reference: a.reference,
+                category: a.category,
+                intrinsics: a.intrinsics,
+                depth_scale: a.depth_scale,
+                mask_id: a.mask_id,
+                masks: a.masks,
+                output: a.output,
+                strip_every: a.strip_every,
+            },
+            &a.method,
+        ),
+        Command::Synth(SynthCommand::Sequence {
+            seed,
+            frames,
+            output,
+        }) => track::synth_sequence(seed, frames, &output),
+        Command::Bench(BenchCommand::Tracking(a)) => track::bench_tracking(
+            &track::BenchTracking {
+                seed: a.seed,
+                sequences: a.sequences,
+                frames: a.frames,
+                baseline_every: a.baseline_every,
+                masks: a.masks,
+                strip: a.strip,
+            },
+            &a.method,
+        ),
         Command::Models(ModelsCommand::Fetch(d)) => models::fetch(d.dir),
         Command::Models(ModelsCommand::Status(d)) => models::status(d.dir),
         Command::Models(ModelsCommand::Inspect { model }) => models::inspect(&model),

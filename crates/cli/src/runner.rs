@@ -143,7 +143,7 @@ fn jobs(a: &EstimateInputs, frame: &RgbdFrame, max_depth_m: f64) -> Result<Vec<J
     Ok(out)
 }
 
-fn parse_intrinsics(s: &str, w: u32, h: u32) -> Result<Intrinsics, CliError> {
+pub(crate) fn parse_intrinsics(s: &str, w: u32, h: u32) -> Result<Intrinsics, CliError> {
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())

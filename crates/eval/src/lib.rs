@@ -65,6 +65,7 @@ mod perturb;
 mod pickle;
 pub mod records;
 mod shard;
+mod tracking;
 
 pub use baseline::{baseline_of_size, mean_size, trivial_baseline};
 pub use merge::{Merged, merge};
@@ -76,6 +77,9 @@ pub use nocs::{GtSource, NocsDataset, NocsFrame, NocsObject, Skipped, load_frame
 pub use perturb::{Perturbation, Perturbed, parse_perturbations};
 pub use pickle::{PickleObject, load_gt_pickle};
 pub use shard::Shard;
+pub use tracking::{
+    DRIFT_EARLY, DRIFT_SLACK, SequenceDir, TRACKING_COLUMNS, Track, TrackingRow, TrackingTable,
+};
 
 use std::path::PathBuf;
 

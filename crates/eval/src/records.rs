@@ -343,3 +343,44 @@ mod tests {
         );
     }
 }
+
+/// One frame of `universal6d track`'s output (`<NNNN>.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackFrameRecord {
+    /// Frame index in the sequence (0-based).
+    pub frame: usize,
+    /// The frame's file prefix (`NNNN`).
+    pub name: String,
+    /// Category name.
+    pub category: String,
+    /// `initialised`, `tracked`, `reinitialised`, `hidden` or `lost`.
+    pub status: String,
+    /// The object-to-camera similarity.
+    #[serde(flatten)]
+    pub pose: PoseRecord,
+    /// Object-frame box extents (metric box = scale * extents).
+    pub extents: [f64; 3],
+    /// Share of the silhouette's pixels with depth that agree with it.
+    pub agreement: f64,
+    /// Share of the silhouette seen.
+    pub visible: f64,
+    /// Whether a mask was given for this frame.
+    pub mask_given: bool,
+    /// Re-initialisations so far.
+    pub reinitialisations: usize,
+    /// Milliseconds: the whole frame, and of it the full estimate (0 when
+    /// tracked).
+    pub timings_ms: TrackTimingsRecord,
+    /// Suspicious inputs of a full estimate.
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+/// [`TrackFrameRecord::timings_ms`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TrackTimingsRecord {
+    /// The whole frame.
+    pub total: f64,
+    /// The full estimate in it.
+    pub estimate: f64,
+}

@@ -11,14 +11,16 @@ use std::time::Instant;
 
 use nalgebra::{Point3, Vector3};
 use universal6d_core::{DepthImage, Mask, Mesh, RgbdFrame, Sim3};
-use universal6d_features3d::PointIndex;
-use universal6d_refine::{RefineTarget, SurfaceSamples, icp_point_to_plane};
+use universal6d_features3d::{PointIndex, estimate_normals};
+use universal6d_refine::{RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane};
 
 use crate::estimator::ms;
 use crate::{Estimator, PipelineError, PoseEstimate, ReferenceModel, Warning};
 
-/// Settings of the [`Tracker`]. The defaults were chosen on synthetic
-/// sequences (seeds 1000 on; the tracking benchmark uses 0-19).
+/// Settings of the [`Tracker`]. The defaults were set while developing on
+/// the synthetic sequences of the tests (seeds 11-13) and the first two
+/// of the tracking benchmark (seeds 0-1); the benchmark's closing note
+/// also reports held-out seeds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
 pub struct TrackerConfig {
@@ -61,7 +63,7 @@ impl Default for TrackerConfig {
             icp_iterations: 10,
             max_points: 600,
             search_px: 8,
-            gate: 0.2,
+            gate: 0.05,
             depth_tolerance_m: 0.015,
             min_agreement: 0.6,
             min_visible: 0.15,
@@ -179,6 +181,93 @@ struct Shape {
     count: usize,
 }
 
+/// A fit of one frame: the pose and the depth points it was fitted to.
+struct Fitted {
+    pose: Sim3,
+    /// Camera frame.
+    points: Vec<Point3<f64>>,
+    /// Their normals, towards the camera.
+    normals: Vec<Vector3<f64>>,
+}
+
+impl Fitted {
+    fn new(pose: Sim3, points: Vec<Point3<f64>>) -> Self {
+        let normals = estimate_normals(&points, &PointIndex::new(&points), 10, &Point3::origin());
+        Self {
+            pose,
+            points,
+            normals,
+        }
+    }
+}
+
+/// `motion` (a rigid camera-frame motion over one frame), or the identity
+/// when it is more than an object moves between frames (10 degrees, half
+/// its size `size`): a bad fit must not be extrapolated.
+fn plausible_motion(motion: &Sim3, size: f64) -> Sim3 {
+    let turn = motion.rotation_angle_rad(&Sim3::identity());
+    if turn <= 10f64.to_radians() && motion.translation.norm() <= 0.5 * size {
+        Sim3 {
+            scale: 1.0,
+            ..*motion
+        }
+    } else {
+        Sim3::identity()
+    }
+}
+
+/// Voxel side of the seen surface, in reference units (unit diagonal).
+const CLOUD_VOXEL: f64 = 0.015;
+/// Most points of the seen surface.
+const CLOUD_MAX: usize = 15_000;
+
+/// Points of the seen surface from which the fit uses it instead of the
+/// reference.
+const MIN_CLOUD: usize = 200;
+
+/// The object's surface as the tracker has seen it, in the reference's
+/// (normalised) frame: depth points of the tracked frames, one per voxel
+/// (the first to land in it), with outward normals. Tracking against what
+/// was seen, not against the reference, keeps a category-level reference
+/// whose shape differs (a mug's inner bottom higher than the reference's)
+/// from pulling the pose along the difference frame after frame.
+#[derive(Debug, Clone, Default)]
+struct Cloud {
+    samples: SurfaceSamples,
+    cells: std::collections::HashMap<(i64, i64, i64), ()>,
+    /// Voxel side, reference units.
+    voxel: f64,
+    /// Most points kept.
+    max: usize,
+}
+
+impl Cloud {
+    fn new(voxel: f64, max: usize) -> Self {
+        Self {
+            voxel,
+            max,
+            ..Self::default()
+        }
+    }
+
+    /// Adds camera-frame points and normals seen at `pose`.
+    fn add(&mut self, points: &[Point3<f64>], normals: &[Vector3<f64>], pose: &Sim3) {
+        let inv = pose.inverse();
+        for (p, n) in points.iter().zip(normals) {
+            if self.samples.points.len() >= self.max {
+                return;
+            }
+            let q = inv.apply(p);
+            let key = (q.coords / self.voxel).map(f64::floor);
+            let key = (key.x as i64, key.y as i64, key.z as i64);
+            if self.cells.insert(key, ()).is_none() {
+                self.samples.points.push(q);
+                self.samples.normals.push(pose.rotation.inverse() * n);
+            }
+        }
+    }
+}
+
 /// Tracks one object over the frames of a sequence: a full estimate on
 /// the first frame(s), then a warm start from the previous pose with a
 /// short rigid ICP on the depth, and a check that triggers a new full
@@ -213,7 +302,11 @@ pub struct Tracker {
     reference: Arc<ReferenceModel>,
     config: TrackerConfig,
     shape: Option<Shape>,
+    cloud: Cloud,
     last: Option<(Sim3, Mask)>,
+    /// The camera-frame motion of the last tracked frame (constant-velocity
+    /// prediction); identity after a full estimate.
+    velocity: Sim3,
     frames: usize,
     reinitialisations: usize,
 }
@@ -253,7 +346,9 @@ impl Tracker {
             reference: reference.into(),
             config: TrackerConfig::default(),
             shape: None,
+            cloud: Cloud::default(),
             last: None,
+            velocity: Sim3::identity(),
             frames: 0,
             reinitialisations: 0,
         }
@@ -289,13 +384,16 @@ impl Tracker {
             axis_scale: Vector3::repeat(1.0),
             count: self.config.shape_frames,
         });
+        self.cloud = Cloud::new(CLOUD_VOXEL, CLOUD_MAX);
         self.last = Some((pose, mask));
+        self.velocity = Sim3::identity();
         self.frames = 1;
     }
 
     /// Forgets the object: the next frame gets a full estimate.
     pub fn reset(&mut self) {
         self.shape = None;
+        self.cloud = Cloud::default();
         self.last = None;
         self.frames = 0;
     }
@@ -390,8 +488,10 @@ impl Tracker {
         };
         let extents = shape.extents;
         self.shape = Some(shape);
+        self.seed_cloud(frame, mask, &pose)?;
         let (agree, visible, silhouette) = self.check(frame, &pose)?;
         self.last = Some((pose, silhouette.clone()));
+        self.velocity = Sim3::identity();
         Ok(TrackState {
             frame: 0,
             pose,
@@ -416,17 +516,19 @@ impl Tracker {
         frame: &RgbdFrame,
         mask: Option<&Mask>,
     ) -> Result<TrackState, PipelineError> {
-        let (previous, silhouette) = self.last.clone().ok_or(PipelineError::EmptyMask)?;
+        let (last, silhouette) = self.last.clone().ok_or(PipelineError::EmptyMask)?;
         let Some(shape) = self.shape.clone() else {
             return Err(PipelineError::EmptyMask);
         };
+        // Constant velocity: the last frame's motion again.
+        let previous = self.velocity.compose(&last);
         let cfg = self.config;
         let region = match mask {
             Some(m) => m.clone(),
             None => silhouette.grown(cfg.search_px),
         };
         let fitted = self.fit(frame, &region, &shape, &previous)?;
-        let pose = fitted.unwrap_or(previous);
+        let pose = fitted.as_ref().map_or(previous, |f| f.pose);
         let (agree, visible, seen) = self.check(frame, &pose)?;
         let mask_iou = match mask {
             Some(m) => seen.iou(m)?,
@@ -446,13 +548,30 @@ impl Tracker {
             warnings: Vec::new(),
         };
         let lost = agree < cfg.min_agreement || mask_iou < cfg.min_mask_iou;
-        if !lost && fitted.is_some() && visible >= cfg.min_visible {
+        if let Some(f) = fitted
+            .as_ref()
+            .filter(|_| !lost && visible >= cfg.min_visible)
+        {
+            self.cloud.add(&f.points, &f.normals, &pose);
+            self.velocity = plausible_motion(&pose.compose(&last.inverse()), pose.scale);
             self.last = Some((pose, seen.clone()));
             return Ok(state(TrackStatus::Tracked, pose, agree, visible, seen));
         }
-        if !lost {
-            // Hidden: keep the pose, and keep searching where it was seen.
-            return Ok(state(TrackStatus::Hidden, pose, agree, visible, silhouette));
+        // Nothing contradicts the previous pose (what is seen there is in
+        // front of it, or agrees): the object is hidden, not gone — an
+        // occluder passing in front of it can drag the fit off, so the
+        // previous pose is kept, and the search stays where it was seen.
+        let (agree_before, visible_before, _) = self.check(frame, &previous)?;
+        if !lost || (mask.is_none() && agree_before >= cfg.min_agreement) {
+            // Coast: the predicted pose stands until the object is seen.
+            self.last = Some((previous, silhouette.clone()));
+            return Ok(state(
+                TrackStatus::Hidden,
+                previous,
+                agree_before,
+                visible_before,
+                silhouette,
+            ));
         }
         // Lost: from scratch, on the given mask or the searched region's
         // pixels near the object's depth.
@@ -471,19 +590,7 @@ impl Tracker {
         }
         self.reinitialisations += 1;
         match self.initialise(frame, &restart, TrackStatus::Reinitialised) {
-            Ok(s) if s.agreement >= cfg.min_agreement => {
-                let t = s.pose;
-                let refit = self.fit(frame, &restart, &shape, &t)?.unwrap_or(t);
-                let (agree, visible, seen) = self.check(frame, &refit)?;
-                self.last = Some((refit, seen.clone()));
-                Ok(TrackState {
-                    pose: refit,
-                    agreement: agree,
-                    visible,
-                    mask: seen,
-                    ..s
-                })
-            }
+            Ok(s) if s.agreement >= cfg.min_agreement => Ok(s),
             Ok(s) => {
                 self.last = Some((s.pose, s.mask.clone()));
                 Ok(TrackState {
@@ -502,24 +609,28 @@ impl Tracker {
         }
     }
 
-    /// Rigid ICP of `mesh` from `from` to the depth points in `region`
-    /// near the surface at `from`; `None` with too few such points.
-    fn fit(
+    /// The depth points of `region` near the object's surface at `from`
+    /// (the reference's, and the surface seen so far), as a fit target;
+    /// `None` with too few.
+    fn near_target(
         &self,
         frame: &RgbdFrame,
         region: &Mask,
         shape: &Shape,
         from: &Sim3,
-    ) -> Result<Option<Sim3>, PipelineError> {
+    ) -> Result<Option<RefineTarget>, PipelineError> {
         let cfg = self.config;
-        let mesh = &shape.mesh;
-        let posed: Vec<Point3<f64>> = mesh
-            .positions
+        // Gate against surface samples, not vertices: a big triangle's
+        // vertices can be far from points in its middle.
+        let posed: Vec<Point3<f64>> = shape
+            .samples
+            .points
             .iter()
-            .map(|v| from.apply(&v.cast()))
+            .chain(&self.cloud.samples.points)
+            .map(|v| from.apply(v))
             .collect();
         let index = PointIndex::new(&posed);
-        let gate = (cfg.gate * from.scale * mesh.diagonal()).max(0.01);
+        let gate = (cfg.gate * from.scale * shape.mesh.diagonal()).max(0.01);
         let k = frame.intrinsics();
         let depth = frame.depth();
         let near = Mask::from_fn(region.width(), region.height(), |u, v| {
@@ -536,10 +647,66 @@ impl Tracker {
         if near.count() < crate::MIN_MASK_PX {
             return Ok(None);
         }
-        let target = RefineTarget::from_frame(frame, &near, cfg.check_size, cfg.max_points)?;
-        Ok(Some(
-            icp_point_to_plane(mesh, &shape.samples, from, &target, cfg.icp_iterations)?.0,
-        ))
+        Ok(Some(RefineTarget::from_frame(
+            frame,
+            &near,
+            cfg.check_size,
+            cfg.max_points,
+        )?))
+    }
+
+    /// Rigid point-to-plane ICP from `from` to the depth points of
+    /// [`Tracker::near_target`]: against the surface seen so far once it
+    /// has [`MIN_CLOUD`] points, else against the reference. Returns the
+    /// pose and the fitted points; `None` with too few such points.
+    fn fit(
+        &self,
+        frame: &RgbdFrame,
+        region: &Mask,
+        shape: &Shape,
+        from: &Sim3,
+    ) -> Result<Option<Fitted>, PipelineError> {
+        let Some(target) = self.near_target(frame, region, shape, from)? else {
+            return Ok(None);
+        };
+        let rounds = self.config.icp_iterations;
+        let (pose, _) = if self.cloud.samples.points.len() >= MIN_CLOUD {
+            icp_point_to_plane(
+                &self.cloud.samples,
+                Visibility::Facing,
+                from,
+                &target,
+                rounds,
+            )?
+        } else {
+            icp_point_to_plane(
+                &shape.samples,
+                Visibility::Mesh(&shape.mesh),
+                from,
+                &target,
+                rounds,
+            )?
+        };
+        Ok(Some(Fitted::new(pose, target.points)))
+    }
+
+    /// Starts the seen surface afresh from the depth points of `mask` near
+    /// the reference at `pose`.
+    fn seed_cloud(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        pose: &Sim3,
+    ) -> Result<(), PipelineError> {
+        self.cloud = Cloud::new(CLOUD_VOXEL, CLOUD_MAX);
+        let Some(shape) = self.shape.clone() else {
+            return Ok(());
+        };
+        if let Some(t) = self.near_target(frame, mask, &shape, pose)? {
+            let f = Fitted::new(*pose, t.points);
+            self.cloud.add(&f.points, &f.normals, pose);
+        }
+        Ok(())
     }
 
     /// Pixels of `region` whose depth lies within the object's depth range

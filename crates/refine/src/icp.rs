@@ -194,25 +194,49 @@ impl SurfaceSamples {
 /// A model sample, its normal, its target point and their distance.
 type Pair = (Point3<f64>, nalgebra::Vector3<f64>, Point3<f64>, f64);
 
-/// Upsampling of the crop the point-to-plane fit tests visibility in.
+/// Largest rotation of one point-to-plane round, radians (about 3 degrees).
+const MAX_TURN_RAD: f64 = 0.05;
+/// Largest translation of one point-to-plane round, share of the object's size.
+const MAX_SHIFT: f64 = 0.03;
+
+/// Upsampling of the crop the point-to-plane fit tests mesh visibility in.
 const VIS_UPSAMPLE: u32 = 4;
 
+/// How [`icp_point_to_plane`] decides which model samples the camera sees.
+#[derive(Debug, Clone, Copy)]
+pub enum Visibility<'m> {
+    /// The samples lie on this mesh ([`SurfaceSamples::new`]): a sample is
+    /// seen where its own triangle is the nearest at its pixel of the posed
+    /// mesh's z-buffer, or a surface within 0.3 % of the object's size (a
+    /// neighbour across an edge); the back of a thin part (a laptop's lid)
+    /// is not. Any winding.
+    Mesh(&'m Mesh),
+    /// The samples' normals point outwards (a point cloud whose normals
+    /// were oriented towards the cameras that saw it): a sample is seen
+    /// where its normal faces the camera.
+    Facing,
+}
+
 /// Rigid point-to-plane ICP, the tracker's fit: each round pairs every
-/// target point with the nearest surface sample the camera sees (the
-/// posed mesh's z-buffer in [`RefineTarget::intrinsics`]), drops pairs
-/// farther than 2.5 times the median distance, and takes the damped
-/// Gauss-Newton step of `sum ((R q + t - p) . n)^2` over the kept pairs
-/// (`n` the sample's normal; rotation about the pairs' centroid,
-/// linearised), keeping the scale; `iterations` rounds, stopping when the
-/// step is below 1e-6 of the object's size. Returns the pose and the
-/// trimmed mean point-to-plane distance before each round.
+/// target point with the nearest model sample the camera sees
+/// ([`Visibility`]) whose normal is within 60 degrees of the target
+/// point's own (so that a point near a thin part's edge does not pair
+/// across it), keeps the pairs within 2.5 times the median distance (at
+/// least 5 % of the object's size at first, the floor halving every 3
+/// rounds: a start off along one face's normal must not lose that face),
+/// and takes the damped Gauss-Newton step of `sum ((R q + t - p) . n)^2`
+/// over them (`n` the sample's normal; rotation about the pairs' centroid,
+/// linearised; at most about 3 degrees and 3 % of the size per round),
+/// keeping the scale. `iterations` rounds, stopping when the step is below
+/// 1e-6 of the object's size. Returns the pose and the mean point-to-plane
+/// distance of the kept pairs before each round.
 ///
 /// # Errors
 /// [`RefineError::NoTarget`] with fewer than 6 target points; rendering
 /// errors.
 pub fn icp_point_to_plane(
-    mesh: &Mesh,
     samples: &SurfaceSamples,
+    visibility: Visibility<'_>,
     from: &Sim3,
     target: &RefineTarget,
     iterations: usize,
@@ -236,10 +260,11 @@ pub fn icp_point_to_plane(
         t.height * VIS_UPSAMPLE,
     )?;
     let k = &fine;
-    let size = from.scale * mesh.diagonal().max(1e-12);
-    // The target's own normals: a point pairs only with a sample whose
-    // surface faces the same way (within 60 degrees), so that a point near
-    // a thin part's edge does not pair across it.
+    let extent = match visibility {
+        Visibility::Mesh(mesh) => mesh.diagonal(),
+        Visibility::Facing => samples_diagonal(&samples.points),
+    };
+    let size = from.scale * extent.max(1e-12);
     let target_normals = universal6d_features3d::estimate_normals(
         &target.points,
         &PointIndex::new(&target.points),
@@ -249,25 +274,38 @@ pub fn icp_point_to_plane(
     let mut pose = *from;
     let mut losses = Vec::with_capacity(iterations);
     for round in 0..iterations {
-        let vb = CpuRasterizer::default().rasterize(mesh, &pose, k)?;
-        // Seen: its own triangle is the nearest at its pixel, or a surface
-        // within 0.3 % of the object's size (a neighbour across an edge);
-        // the back of a thin part (a laptop's lid) is not.
-        let tolerance = 0.003 * size;
-        let seen: Vec<(Point3<f64>, Vector3<f64>)> = (0..samples.points.len())
-            .filter_map(|i| {
-                let q = pose.apply(&samples.points[i]);
-                let (x, y) = k.project(&q)?;
-                if x < 0.0 || y < 0.0 {
-                    return None;
-                }
-                let (x, y) = (x as u32, y as u32);
-                let z = f64::from(*vb.depth.get(x, y)?);
-                let own = vb.triangle_id.get(x, y) == Some(&samples.triangles[i]);
-                (z > 0.0 && (own || (q.z - z).abs() <= tolerance))
-                    .then(|| (q, pose.rotation * samples.normals[i]))
-            })
-            .collect();
+        let seen: Vec<(Point3<f64>, Vector3<f64>)> = match visibility {
+            Visibility::Mesh(mesh) => {
+                let vb = CpuRasterizer::default().rasterize(mesh, &pose, k)?;
+                let tolerance = 0.003 * size;
+                (0..samples.points.len())
+                    .filter_map(|i| {
+                        let q = pose.apply(&samples.points[i]);
+                        let (x, y) = k.project(&q)?;
+                        if x < 0.0 || y < 0.0 {
+                            return None;
+                        }
+                        let (x, y) = (x as u32, y as u32);
+                        let z = f64::from(*vb.depth.get(x, y)?);
+                        let own = samples
+                            .triangles
+                            .get(i)
+                            .is_some_and(|t| vb.triangle_id.get(x, y) == Some(t));
+                        (z > 0.0 && (own || (q.z - z).abs() <= tolerance))
+                            .then(|| (q, pose.rotation * samples.normals[i]))
+                    })
+                    .collect()
+            }
+            Visibility::Facing => samples
+                .points
+                .iter()
+                .zip(&samples.normals)
+                .filter_map(|(p, n)| {
+                    let (q, n) = (pose.apply(p), pose.rotation * n);
+                    (n.dot(&q.coords) < 0.0).then_some((q, n))
+                })
+                .collect(),
+        };
         if seen.len() < 6 {
             break;
         }
@@ -320,8 +358,17 @@ pub fn icp_point_to_plane(
         let Some(x) = a.cholesky().map(|ch| -ch.solve(&b)) else {
             break;
         };
-        let w = Vector3::new(x[0], x[1], x[2]);
-        let t = Vector3::new(x[3], x[4], x[5]);
+        let (w, t) = (
+            Vector3::new(x[0], x[1], x[2]),
+            Vector3::new(x[3], x[4], x[5]),
+        );
+        // A trust region: at most MAX_TURN_RAD and MAX_SHIFT of the size per
+        // round, so that a badly conditioned round (few pairs on one face)
+        // cannot throw the pose off.
+        let shrink = 1f64
+            .min(MAX_TURN_RAD / w.norm().max(1e-300))
+            .min(MAX_SHIFT * size / t.norm().max(1e-300));
+        let (w, t) = (w * shrink, t * shrink);
         let turn = Rotation3::new(w);
         pose = Sim3 {
             rotation: turn * pose.rotation,
@@ -333,4 +380,19 @@ pub fn icp_point_to_plane(
         }
     }
     Ok((pose, losses))
+}
+
+/// Diagonal of the points' bounding box.
+fn samples_diagonal(points: &[Point3<f64>]) -> f64 {
+    let mut lo = Point3::from([f64::INFINITY; 3]);
+    let mut hi = Point3::from([f64::NEG_INFINITY; 3]);
+    for p in points {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    if points.is_empty() {
+        0.0
+    } else {
+        (hi - lo).norm()
+    }
 }

@@ -49,7 +49,7 @@ mod mesh_reg;
 mod pose_refiner;
 mod problem;
 
-pub use icp::{SurfaceSamples, icp_point_to_plane, icp_refine};
+pub use icp::{SurfaceSamples, Visibility, icp_point_to_plane, icp_refine};
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;
 pub use pose_refiner::{PoseRefiner, ScaledIcp};

@@ -6,7 +6,7 @@
 use nalgebra::{Rotation3, Unit, Vector3};
 use proptest::prelude::*;
 use universal6d_core::{Category, Intrinsics, Mesh, RgbdFrame, Sim3};
-use universal6d_refine::{RefineTarget, SurfaceSamples, icp_point_to_plane};
+use universal6d_refine::{RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane};
 use universal6d_render::{CpuRasterizer, Renderer};
 use universal6d_synth::reference_instance;
 
@@ -93,7 +93,7 @@ proptest! {
             scale: gt.scale,
         };
         let samples = SurfaceSamples::new(&mesh, 10000);
-        let (pose, losses) = icp_point_to_plane(&mesh, &samples, &start, &target, 30).unwrap();
+        let (pose, losses) = icp_point_to_plane(&samples, Visibility::Mesh(&mesh), &start, &target, 30).unwrap();
         prop_assert_eq!(pose.scale, gt.scale);
         prop_assert!(losses.last().unwrap() < losses.first().unwrap());
         let off = |p: &Sim3| surface_distance(&samples, p, &target.points);
@@ -129,6 +129,61 @@ fn too_few_points_is_a_typed_error() {
     let mut target = target_of(&mesh, &gt);
     target.points.truncate(5);
     let samples = SurfaceSamples::new(&mesh, 500);
-    let e = icp_point_to_plane(&mesh, &samples, &gt, &target, 5).unwrap_err();
+    let e = icp_point_to_plane(&samples, Visibility::Facing, &gt, &target, 5).unwrap_err();
     assert!(e.to_string().contains("at least 6"), "{e}");
+}
+
+/// A seen surface (points with normals towards the camera that saw them,
+/// `Visibility::Facing`) as the model: the depth of a second view, 4
+/// degrees round the object, fits back onto it from a start 2 degrees and
+/// 4 mm off, every category.
+#[test]
+fn a_seen_surface_is_a_model_too() {
+    use universal6d_features3d::{PointIndex, estimate_normals};
+    for category in Category::nocs() {
+        let mesh = reference_instance(&category, 2).unwrap();
+        let gt = Sim3::new(
+            Rotation3::from_euler_angles(-0.6, 0.7, 0.0),
+            Vector3::new(0.0, 0.0, 0.7),
+            0.2,
+        )
+        .unwrap();
+        // The cloud, from the first view, in the object frame.
+        let first = target_of(&mesh, &gt);
+        let normals = estimate_normals(
+            &first.points,
+            &PointIndex::new(&first.points),
+            10,
+            &nalgebra::Point3::origin(),
+        );
+        let inv = gt.inverse();
+        let cloud = SurfaceSamples {
+            points: first.points.iter().map(|p| inv.apply(p)).collect(),
+            normals: normals.iter().map(|n| gt.rotation.inverse() * n).collect(),
+            triangles: Vec::new(),
+        };
+        // The second view: the object turned by 4 degrees about its up axis.
+        let turned = Sim3 {
+            rotation: gt.rotation
+                * Rotation3::from_axis_angle(&Vector3::y_axis(), 4f64.to_radians()),
+            ..gt
+        };
+        let target = target_of(&mesh, &turned);
+        let start = Sim3 {
+            rotation: Rotation3::from_axis_angle(&Vector3::x_axis(), 2f64.to_radians())
+                * turned.rotation,
+            translation: turned.translation + Vector3::new(0.004, 0.0, 0.0),
+            ..turned
+        };
+        let (pose, _) =
+            icp_point_to_plane(&cloud, Visibility::Facing, &start, &target, 20).unwrap();
+        let off = |p: &Sim3| surface_distance(&cloud, p, &target.points);
+        assert!(
+            off(&pose) <= off(&turned) + 2e-4,
+            "{}: {} m against {} m",
+            category.name(),
+            off(&pose),
+            off(&turned)
+        );
+    }
 }

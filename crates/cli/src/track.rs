@@ -1,0 +1,669 @@
+//! Tracking commands: `track` (a sequence folder), `synth sequence` (write
+//! a generated one) and `bench tracking` (the tracker against the
+//! per-frame estimator on generated sequences).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use clap::ValueEnum;
+use serde::Serialize;
+use universal6d_core::io::{save_depth, save_gray, save_rgb};
+use universal6d_core::{Category, Image, Intrinsics, RgbImage, Sim3};
+use universal6d_eval::records::{PoseRecord, TrackFrameRecord, TrackTimingsRecord};
+use universal6d_eval::{
+    IouMode, ObjectPose, ObjectResult, SequenceDir, TRACKING_COLUMNS, Track, TrackingRow,
+    TrackingTable, trivial_baseline,
+};
+use universal6d_pipeline::{
+    Estimator, ForwardUnit, ReferenceModel, TrackState, TrackStatus, Tracker,
+};
+use universal6d_synth::{Sequence, SequenceConfig, reference_instance};
+
+use crate::overlay::{GREEN, RED, draw_box};
+use crate::records::{check_writable, write_json};
+use crate::report::{Progress, peak_rss_mb};
+use crate::rows::{Coarse, backend, estimator, load_reference, refinement};
+use crate::runner::parse_intrinsics;
+use crate::{CliError, MethodArgs};
+
+/// Which frames' masks the tracker is given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MaskUse {
+    /// The first frame's only: later masks are projected from the tracker's
+    /// own estimate (what a robot with one detection has).
+    First,
+    /// Every frame's (a mask file missing for a frame: none that frame).
+    All,
+}
+
+/// Box colour of a re-initialised frame in the strip.
+const AMBER: [u8; 3] = [250, 170, 20];
+/// Box colour of a hidden or lost frame in the strip.
+const GREY: [u8; 3] = [150, 150, 150];
+
+fn status_name(s: TrackStatus) -> &'static str {
+    match s {
+        TrackStatus::Initialised => "initialised",
+        TrackStatus::Tracked => "tracked",
+        TrackStatus::Reinitialised => "reinitialised",
+        TrackStatus::Hidden => "hidden",
+        _ => "lost",
+    }
+}
+
+fn status_colour(s: TrackStatus) -> [u8; 3] {
+    match s {
+        TrackStatus::Initialised | TrackStatus::Tracked => GREEN,
+        TrackStatus::Reinitialised => AMBER,
+        _ => GREY,
+    }
+}
+
+/// Half size, each pixel the mean of a 2 x 2 block.
+fn half(img: &RgbImage) -> RgbImage {
+    let (w, h) = ((img.width() / 2).max(1), (img.height() / 2).max(1));
+    RgbImage::from_fn(w, h, |x, y| {
+        let mut acc = [0u32; 3];
+        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+            let p = img
+                .get(
+                    (2 * x + dx).min(img.width() - 1),
+                    (2 * y + dy).min(img.height() - 1),
+                )
+                .copied()
+                .unwrap_or([0; 3]);
+            for c in 0..3 {
+                acc[c] += u32::from(p[c]);
+            }
+        }
+        acc.map(|v| (v / 4) as u8)
+    })
+}
+
+/// The strip picture: tiles of equal size, `per_row` to a row, with a
+/// 4-pixel white margin.
+fn tile(tiles: &[RgbImage], per_row: usize) -> RgbImage {
+    let Some(first) = tiles.first() else {
+        return RgbImage::filled(1, 1, [255; 3]);
+    };
+    let (tw, th) = first.size();
+    let per_row = per_row.clamp(1, tiles.len());
+    let rows = tiles.len().div_ceil(per_row);
+    let m = 4u32;
+    let w = per_row as u32 * (tw + m) + m;
+    let h = rows as u32 * (th + m) + m;
+    RgbImage::from_fn(w, h, |x, y| {
+        let (cx, cy) = (
+            x.saturating_sub(m) / (tw + m),
+            y.saturating_sub(m) / (th + m),
+        );
+        let (ox, oy) = (
+            x.saturating_sub(m) % (tw + m),
+            y.saturating_sub(m) % (th + m),
+        );
+        let i = cy as usize * per_row + cx as usize;
+        if x < m || y < m || ox >= tw || oy >= th || i >= tiles.len() {
+            return [255; 3];
+        }
+        tiles[i].get(ox, oy).copied().unwrap_or([255; 3])
+    })
+}
+
+/// One strip tile: the frame with boxes, at half size.
+fn strip_tile(
+    color: &RgbImage,
+    k: &Intrinsics,
+    boxes: &[(&Sim3, &nalgebra::Vector3<f64>, [u8; 3])],
+) -> RgbImage {
+    let mut img = color.clone();
+    for (pose, extents, c) in boxes {
+        draw_box(&mut img, pose, extents, k, *c);
+    }
+    half(&img)
+}
+
+fn frame_record(
+    name: &str,
+    category: &Category,
+    s: &TrackState,
+    mask_given: bool,
+) -> TrackFrameRecord {
+    TrackFrameRecord {
+        frame: s.frame,
+        name: name.to_string(),
+        category: category.name().to_string(),
+        status: status_name(s.status).to_string(),
+        pose: PoseRecord::new(&s.pose),
+        extents: s.extents.into(),
+        agreement: s.agreement,
+        visible: s.visible,
+        mask_given,
+        reinitialisations: s.reinitialisations,
+        timings_ms: TrackTimingsRecord {
+            total: s.timings.total_ms,
+            estimate: s.timings.estimate_ms,
+        },
+        warnings: s.warnings.iter().map(ToString::to_string).collect(),
+    }
+}
+
+/// Inputs of `universal6d track`.
+pub struct TrackInputs {
+    /// The sequence folder.
+    pub frames: PathBuf,
+    /// Reference mesh.
+    pub reference: PathBuf,
+    /// Category name.
+    pub category: String,
+    /// `fx,fy,cx,cy`.
+    pub intrinsics: String,
+    /// Metres per depth unit.
+    pub depth_scale: f64,
+    /// Instance id of the object in the masks.
+    pub mask_id: u8,
+    /// Which masks to use.
+    pub masks: MaskUse,
+    /// Output folder.
+    pub output: PathBuf,
+    /// Every k-th frame goes into the strip picture.
+    pub strip_every: usize,
+}
+
+/// `universal6d track`: one object over a sequence folder; one JSON per
+/// frame, `strip.png` (every k-th frame with its box: green tracked,
+/// amber re-initialised, grey hidden or lost) and a summary.
+pub fn track(a: &TrackInputs, m: &MethodArgs) -> Result<(), CliError> {
+    if !(a.depth_scale.is_finite() && a.depth_scale > 0.0) {
+        return Err(CliError(format!(
+            "--depth-scale {}: must be a positive number of metres per depth unit",
+            a.depth_scale
+        )));
+    }
+    if a.strip_every == 0 {
+        return Err(CliError("--strip-every must be at least 1".into()));
+    }
+    let seq = SequenceDir::open(&a.frames)?;
+    check_writable(&a.output.join("strip.png"))?;
+    let category: Category = a
+        .category
+        .parse()
+        .unwrap_or(Category::Other(a.category.clone()));
+    let (w, h) = seq.size()?;
+    let k = parse_intrinsics(&a.intrinsics, w, h)?;
+    let mask0 = seq.mask(0, a.mask_id)?.ok_or_else(|| {
+        CliError(format!(
+            "{}: the first frame needs a mask ({}_mask.png with instance id {})",
+            a.frames.display(),
+            seq.frames[0],
+            a.mask_id
+        ))
+    })?;
+    if mask0.count() == 0 {
+        return Err(CliError(format!(
+            "{}/{}_mask.png: no pixel has instance id {} (--mask-id)",
+            a.frames.display(),
+            seq.frames[0],
+            a.mask_id
+        )));
+    }
+    let mesh = load_reference(&a.reference)?;
+    let (ex, label) = backend(m)?;
+    let est = Arc::new(estimator(&ex, m, Coarse::of(m), refinement(m)?)?);
+    eprintln!("features: {label}");
+    let unit = est.forward_unit(3)?;
+    let reference = est
+        .reference(mesh, category.clone())
+        .map_err(|e| CliError(format!("{}: {e}", a.reference.display())))?;
+    let mut tracker = Tracker::new(est.clone(), reference);
+    let progress = Progress::new(seq.frames.len());
+    let mut tiles = Vec::new();
+    let mut ms = Vec::new();
+    let mut counts = [0usize; 5];
+    for (i, name) in seq.frames.iter().enumerate() {
+        let frame = seq.frame(i, k, a.depth_scale as f32)?;
+        let mask = match (i, a.masks) {
+            (0, _) => Some(mask0.clone()),
+            (_, MaskUse::All) => seq.mask(i, a.mask_id)?,
+            (_, MaskUse::First) => None,
+        };
+        let s = tracker
+            .track(&frame, mask.as_ref())
+            .map_err(|e| CliError(format!("frame {name}: {e}")))?;
+        for w in &s.warnings {
+            eprintln!("warning: frame {name}: {w}");
+        }
+        counts[match s.status {
+            TrackStatus::Initialised => 0,
+            TrackStatus::Tracked => 1,
+            TrackStatus::Reinitialised => 2,
+            TrackStatus::Hidden => 3,
+            _ => 4,
+        }] += 1;
+        ms.push(s.timings.total_ms);
+        write_json(
+            &a.output.join(format!("{name}.json")),
+            &frame_record(name, &category, &s, mask.is_some()),
+        )?;
+        if i % a.strip_every == 0 {
+            tiles.push(strip_tile(
+                frame.color(),
+                &k,
+                &[(&s.pose, &s.extents, status_colour(s.status))],
+            ));
+        }
+        progress.tick(i + 1, &format!("frame {name} {}", status_name(s.status)));
+    }
+    save_rgb(&tile(&tiles, 5), a.output.join("strip.png"))?;
+    let later: Vec<f64> = ms.iter().skip(1).copied().collect();
+    let per = later.iter().sum::<f64>() / later.len().max(1) as f64;
+    println!(
+        "{} frames: {} initialised, {} tracked, {} re-initialised, {} hidden, {} lost",
+        ms.len(),
+        counts[0],
+        counts[1],
+        counts[2],
+        counts[3],
+        counts[4]
+    );
+    println!(
+        "first frame {:.0} ms; later frames {per:.1} ms = {:.2} units each (unit: one {} forward at 224 px, {:.1} ms)",
+        ms.first().copied().unwrap_or(0.0),
+        unit.units(per),
+        unit.backend,
+        unit.ms
+    );
+    println!(
+        "wrote {}/NNNN.json and {}",
+        a.output.display(),
+        a.output.join("strip.png").display()
+    );
+    Ok(())
+}
+
+/// `sequence.json` of `synth sequence`.
+#[derive(Serialize)]
+struct SequenceMeta {
+    seed: u64,
+    frames: usize,
+    fps: f64,
+    /// `fx,fy,cx,cy` in the OpenCV convention, for `--intrinsics`.
+    intrinsics: String,
+    width: u32,
+    height: u32,
+    depth_scale: f64,
+    objects: Vec<SequenceObject>,
+}
+
+#[derive(Serialize)]
+struct SequenceObject {
+    id: String,
+    mask_id: u8,
+    category: String,
+}
+
+/// One object of a frame in `gt.json`.
+#[derive(Serialize)]
+struct GtObject {
+    id: String,
+    mask_id: u8,
+    category: String,
+    #[serde(flatten)]
+    pose: PoseRecord,
+    extents: [f64; 3],
+    handle_visible: bool,
+}
+
+#[derive(Serialize)]
+struct GtFrame {
+    frame: usize,
+    objects: Vec<GtObject>,
+}
+
+/// Instance id of object `q<seed>_<i>`: `i + 1`.
+fn mask_id(id: &str) -> u8 {
+    let i: usize = id
+        .rsplit('_')
+        .next()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    u8::try_from(i + 1).unwrap_or(u8::MAX)
+}
+
+fn opencv(k: &Intrinsics) -> String {
+    format!("{},{},{},{}", k.fx, k.fy, k.cx - 0.5, k.cy - 0.5)
+}
+
+/// `universal6d synth sequence`: a generated sequence as a folder `track`
+/// reads (`NNNN_color.png`, `NNNN_depth.png` in millimetres,
+/// `NNNN_mask.png` with instance id `i + 1` for object `q<seed>_<i>`),
+/// with `gt.json` (every frame's objects and poses) and `sequence.json`.
+pub fn synth_sequence(seed: u64, frames: usize, output: &Path) -> Result<(), CliError> {
+    let mut cfg = SequenceConfig::default();
+    cfg.frames = frames;
+    let seq = Sequence::new(seed, &cfg)?;
+    check_writable(&output.join("sequence.json"))?;
+    let k = cfg.scene.intrinsics;
+    let progress = Progress::new(frames);
+    let mut gt = Vec::with_capacity(frames);
+    let mut seen: Vec<SequenceObject> = Vec::new();
+    for i in 0..frames {
+        let f = seq.frame(i)?;
+        let name = format!("{i:04}");
+        save_rgb(f.frame.color(), output.join(format!("{name}_color.png")))?;
+        save_depth(
+            f.frame.depth(),
+            output.join(format!("{name}_depth.png")),
+            0.001,
+        )?;
+        let mut ids = Image::filled(k.width, k.height, 0u8);
+        for o in &f.objects {
+            let id = mask_id(&o.id);
+            for (p, m) in ids.as_mut_slice().iter_mut().zip(o.mask.as_slice()) {
+                if *m {
+                    *p = id;
+                }
+            }
+            if !seen.iter().any(|s| s.id == o.id) {
+                seen.push(SequenceObject {
+                    id: o.id.clone(),
+                    mask_id: id,
+                    category: o.category.name().to_string(),
+                });
+            }
+        }
+        save_gray(&ids, output.join(format!("{name}_mask.png")))?;
+        gt.push(GtFrame {
+            frame: i,
+            objects: f
+                .objects
+                .iter()
+                .map(|o| GtObject {
+                    id: o.id.clone(),
+                    mask_id: mask_id(&o.id),
+                    category: o.category.name().to_string(),
+                    pose: PoseRecord::new(&o.pose),
+                    extents: o.extents.into(),
+                    handle_visible: o.handle_visible,
+                })
+                .collect(),
+        });
+        progress.tick(i + 1, &format!("frame {name}"));
+    }
+    seen.sort_by_key(|s| s.mask_id);
+    write_json(&output.join("gt.json"), &gt)?;
+    write_json(
+        &output.join("sequence.json"),
+        &SequenceMeta {
+            seed,
+            frames,
+            fps: cfg.fps,
+            intrinsics: opencv(&k),
+            width: k.width,
+            height: k.height,
+            depth_scale: 0.001,
+            objects: seen,
+        },
+    )?;
+    println!(
+        "wrote {frames} frames to {} (track an object with --intrinsics {} --mask-id <id>; ids in sequence.json)",
+        output.display(),
+        opencv(&k)
+    );
+    Ok(())
+}
+
+/// Settings of `bench tracking`.
+pub struct BenchTracking {
+    /// First sequence's seed.
+    pub seed: u64,
+    /// Sequences.
+    pub sequences: u64,
+    /// Frames per sequence.
+    pub frames: usize,
+    /// The per-frame estimator runs on every k-th frame.
+    pub baseline_every: usize,
+    /// Masks given to the tracker.
+    pub masks: MaskUse,
+    /// Strip picture of the first sequence, when given.
+    pub strip: Option<PathBuf>,
+}
+
+/// Per-frame errors of one method on one object.
+struct Series {
+    id: String,
+    category: Category,
+    frames: Vec<Option<ObjectResult>>,
+    reinitialisations: usize,
+    ms: Vec<f64>,
+}
+
+impl Series {
+    fn new(id: &str, category: &Category, frames: usize) -> Self {
+        Self {
+            id: id.to_string(),
+            category: category.clone(),
+            frames: vec![None; frames],
+            reinitialisations: 0,
+            ms: Vec::new(),
+        }
+    }
+
+    fn into_track(self) -> Track {
+        Track {
+            id: self.id,
+            category: self.category,
+            frames: self.frames,
+            reinitialisations: self.reinitialisations,
+            ms: self.ms,
+        }
+    }
+}
+
+fn row(label: &str, r: &TrackingRow, unit: &ForwardUnit) -> String {
+    format!("| {label} | {} |\n", r.cells(Some(unit.ms)))
+}
+
+fn header(first: &str) -> String {
+    let cols = &TRACKING_COLUMNS[..TRACKING_COLUMNS.len() - 1];
+    format!(
+        "| {first} | {} |\n|---|{}\n",
+        cols.join(" | "),
+        "---|".repeat(cols.len())
+    )
+}
+
+/// `universal6d bench tracking`: every object visible in a generated
+/// sequence's first frame is tracked from its (perturbed) mask there; the
+/// per-frame estimator (from scratch, with each frame's mask) and the
+/// trivial baseline run on every k-th frame. Prints the tracking table,
+/// trivial baseline first, per category and the mean.
+pub fn bench_tracking(b: &BenchTracking, m: &MethodArgs) -> Result<(), CliError> {
+    if b.sequences == 0 || b.frames == 0 || b.baseline_every == 0 {
+        return Err(CliError(
+            "--sequences, --frames and --baseline-every must be at least 1".into(),
+        ));
+    }
+    let (ex, label) = backend(m)?;
+    let est = Arc::new(estimator(&ex, m, Coarse::of(m), refinement(m)?)?);
+    let mut units = vec![est.forward_unit(5)?];
+    let mut references: Vec<(Category, Arc<ReferenceModel>)> = Vec::new();
+    let mut reference = |c: &Category, est: &Estimator| -> Result<Arc<ReferenceModel>, CliError> {
+        if let Some((_, r)) = references.iter().find(|(k, _)| k == c) {
+            return Ok(r.clone());
+        }
+        let r = Arc::new(est.reference(reference_instance(c, 0)?, c.clone())?);
+        references.push((c.clone(), r.clone()));
+        Ok(r)
+    };
+    let mut cfg = SequenceConfig::default();
+    cfg.frames = b.frames;
+    let mut tracked: Vec<Track> = Vec::new();
+    let mut scratch: Vec<Track> = Vec::new();
+    let mut trivial: Vec<Track> = Vec::new();
+    let progress = Progress::new(b.sequences as usize * b.frames);
+    let mut tiles = Vec::new();
+    let wall = Instant::now();
+    for (q, seed) in (b.seed..b.seed.saturating_add(b.sequences)).enumerate() {
+        let seq = Sequence::new(seed, &cfg)?;
+        let first = seq.frame(0)?;
+        let mut objects = Vec::new();
+        for o in &first.objects {
+            let r = reference(&o.category, &est)?;
+            objects.push((
+                o.id.clone(),
+                o.category.clone(),
+                Tracker::new(est.clone(), r.clone()),
+                r,
+                Series::new(&o.id, &o.category, b.frames),
+                Series::new(&o.id, &o.category, b.frames),
+                Series::new(&o.id, &o.category, b.frames),
+            ));
+        }
+        for i in 0..b.frames {
+            let f = if i == 0 { first.clone() } else { seq.frame(i)? };
+            let mut boxes = Vec::new();
+            for (id, category, tracker, r, tr, sc, tv) in &mut objects {
+                let gt = f.objects.iter().find(|o| &o.id == id);
+                let mask = match (i, b.masks) {
+                    (0, _) | (_, MaskUse::All) => gt.map(|o| &o.mask),
+                    (_, MaskUse::First) => None,
+                };
+                let s = tracker.track(&f.frame, mask)?;
+                tr.ms.push(s.timings.total_ms);
+                tr.reinitialisations = s.reinitialisations;
+                let Some(gt) = gt else { continue };
+                let mut truth = ObjectPose::new(category.clone(), gt.pose, gt.extents);
+                truth.handle_visible = gt.handle_visible;
+                let result =
+                    |pose: &ObjectPose| ObjectResult::new(&truth, pose, IouMode::Corrected);
+                tr.frames[i] = Some(result(&ObjectPose::new(
+                    category.clone(),
+                    s.pose,
+                    s.extents,
+                )));
+                if q == 0 && b.strip.is_some() && i % 10 == 0 {
+                    boxes.push((gt.pose, gt.extents, RED));
+                    boxes.push((s.pose, s.extents, status_colour(s.status)));
+                }
+                if i % b.baseline_every == 0 {
+                    let t = Instant::now();
+                    sc.frames[i] = Some(match est.estimate(&f.frame, &gt.mask, r) {
+                        Ok(e) => result(&ObjectPose::new(category.clone(), e.pose, e.extents)),
+                        Err(_) => ObjectResult::miss(&truth),
+                    });
+                    sc.ms.push(t.elapsed().as_secs_f64() * 1e3);
+                    tv.frames[i] = Some(match trivial_baseline(&f.frame, &gt.mask, category) {
+                        Ok(p) => result(&p),
+                        Err(_) => ObjectResult::miss(&truth),
+                    });
+                }
+            }
+            if !boxes.is_empty() {
+                let refs: Vec<(&Sim3, &nalgebra::Vector3<f64>, [u8; 3])> =
+                    boxes.iter().map(|(p, e, c)| (p, e, *c)).collect();
+                tiles.push(strip_tile(
+                    f.frame.color(),
+                    &f.frame.intrinsics().clone(),
+                    &refs,
+                ));
+            }
+            progress.tick(q * b.frames + i + 1, &format!("sequence {seed} frame {i}"));
+        }
+        for (_, _, _, _, tr, sc, tv) in objects {
+            tracked.push(tr.into_track());
+            scratch.push(sc.into_track());
+            trivial.push(tv.into_track());
+        }
+    }
+    units.push(est.forward_unit(5)?);
+    let unit = ForwardUnit::mean(&units).unwrap_or_else(|| units[0].clone());
+    if let Some(p) = &b.strip {
+        save_rgb(&tile(&tiles, 5), p)?;
+    }
+    let tables = [
+        ("trivial baseline", TrackingTable::new(&trivial)),
+        (
+            "per-frame estimator, from scratch",
+            TrackingTable::new(&scratch),
+        ),
+        ("tracker", TrackingTable::new(&tracked)),
+    ];
+    println!(
+        "tracking benchmark: {} sequences of {} frames from seed {}, features {label}, masks {}, \
+         per-frame estimator and trivial baseline on every {} frame(s)",
+        b.sequences,
+        b.frames,
+        b.seed,
+        match b.masks {
+            MaskUse::First => "first frame only",
+            MaskUse::All => "every frame",
+        },
+        b.baseline_every
+    );
+    println!(
+        "unit: one {} forward at 224 px = {:.1} ms (mean of the start and the end of the run)\n",
+        unit.backend, unit.ms
+    );
+    let mut s = header("method (mean of categories)");
+    for (l, t) in &tables {
+        s += &row(l, &t.mean, &unit);
+    }
+    println!("{s}");
+    let mut s = header("category / method");
+    for c in tables[2].1.per_category.keys() {
+        for (l, t) in &tables {
+            if let Some(r) = t.per_category.get(c) {
+                s += &row(&format!("{c}: {l}"), r, &unit);
+            }
+        }
+    }
+    println!("{s}");
+    println!(
+        "rot°/trans cm: mean per-frame errors; jitter: mean change of the error from one evaluated frame to the next \
+         (the per-frame rows are measured {} frames apart); no drift: share of tracks whose last-frame error is within \
+         2° and 1 cm of their 10th frame's; ms/frame of the tracker includes its first-frame estimate and re-initialisations.",
+        b.baseline_every
+    );
+    let tracked_frames: Vec<f64> = tracked
+        .iter()
+        .flat_map(|t| t.ms.iter().skip(1).copied())
+        .collect();
+    let per = tracked_frames.iter().sum::<f64>() / tracked_frames.len().max(1) as f64;
+    println!(
+        "tracker, frames after the first: {per:.1} ms = {:.2} units per object-frame; wall {:.0} s{}",
+        unit.units(per),
+        wall.elapsed().as_secs_f64(),
+        peak_rss_mb().map_or(String::new(), |r| format!("; peak RSS {r:.0} MB"))
+    );
+    if let Some(p) = &b.strip {
+        println!(
+            "strip of sequence {} (every 10th frame; red truth, green tracked, amber re-initialised, grey hidden/lost): {}",
+            b.seed,
+            p.display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiles_are_laid_out_in_rows_with_margins() {
+        let a = RgbImage::filled(6, 4, [10, 20, 30]);
+        let t = tile(&[a.clone(), a.clone(), a], 2);
+        // 2 per row, 2 rows: (6 + 4) * 2 + 4 by (4 + 4) * 2 + 4.
+        assert_eq!(t.size(), (24, 20));
+        assert_eq!(t.get(4, 4), Some(&[10, 20, 30]));
+        assert_eq!(t.get(3, 4), Some(&[255; 3]));
+        // The fourth place is empty.
+        assert_eq!(t.get(14, 12), Some(&[255; 3]));
+        assert_eq!(t.get(4, 12), Some(&[10, 20, 30]));
+        let h = half(&RgbImage::from_fn(4, 2, |x, _| [x as u8 * 10; 3]));
+        assert_eq!(h.size(), (2, 1));
+        assert_eq!(h.get(0, 0), Some(&[5; 3]));
+        assert_eq!(mask_id("q12_3"), 4);
+    }
+}
