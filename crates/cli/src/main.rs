@@ -137,10 +137,28 @@ struct TrackArgs {
     #[arg(long, default_value_t = 10)]
     strip_every: usize,
     #[command(flatten)]
+    tracker: TrackerArgs,
+    #[command(flatten)]
     method: MethodArgs,
     /// Output folder: `NNNN.json` per frame and `strip.png`.
     #[arg(long)]
     output: PathBuf,
+}
+
+/// The tracker's settings (`TrackerConfig`).
+#[derive(Debug, Clone, Args)]
+pub struct TrackerArgs {
+    /// Always fit against the reference, never against the surface seen
+    /// so far (an ablation).
+    #[arg(long)]
+    pub no_seen_surface: bool,
+    /// Start each frame from the last motion applied again (constant
+    /// velocity) rather than from the last pose (an ablation).
+    #[arg(long)]
+    pub velocity: bool,
+    /// Frames whose full estimates are averaged into the kept scale and shape.
+    #[arg(long, default_value_t = 1)]
+    pub shape_frames: usize,
 }
 
 #[derive(Debug, Args)]
@@ -164,6 +182,8 @@ struct BenchTrackingArgs {
     /// Write the first sequence's strip picture (every 10th frame, truth and tracker) here.
     #[arg(long)]
     strip: Option<PathBuf>,
+    #[command(flatten)]
+    tracker: TrackerArgs,
     #[command(flatten)]
     method: MethodArgs,
 }
@@ -559,6 +579,7 @@ fn main() -> ExitCode {
                 output: a.output,
                 strip_every: a.strip_every,
             },
+            &a.tracker,
             &a.method,
         ),
         Command::Synth(SynthCommand::Sequence {
@@ -575,6 +596,7 @@ fn main() -> ExitCode {
                 masks: a.masks,
                 strip: a.strip,
             },
+            &a.tracker,
             &a.method,
         ),
         Command::Models(ModelsCommand::Fetch(d)) => models::fetch(d.dir),

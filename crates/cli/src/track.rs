@@ -16,7 +16,7 @@ use universal6d_eval::{
     TrackingTable, trivial_baseline,
 };
 use universal6d_pipeline::{
-    Estimator, ForwardUnit, ReferenceModel, TrackState, TrackStatus, Tracker,
+    Estimator, ForwardUnit, ReferenceModel, TrackState, TrackStatus, Tracker, TrackerConfig,
 };
 use universal6d_synth::{Sequence, SequenceConfig, reference_instance};
 
@@ -25,7 +25,7 @@ use crate::records::{check_writable, write_json};
 use crate::report::{Progress, peak_rss_mb};
 use crate::rows::{Coarse, backend, estimator, load_reference, refinement};
 use crate::runner::parse_intrinsics;
-use crate::{CliError, MethodArgs};
+use crate::{CliError, MethodArgs, TrackerArgs};
 
 /// Which frames' masks the tracker is given.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -35,6 +35,15 @@ pub enum MaskUse {
     First,
     /// Every frame's (a mask file missing for a frame: none that frame).
     All,
+}
+
+/// The tracker's settings from the command line.
+fn tracker_config(t: &TrackerArgs) -> TrackerConfig {
+    let mut c = TrackerConfig::default();
+    c.seen_surface = !t.no_seen_surface;
+    c.constant_velocity = t.velocity;
+    c.shape_frames = t.shape_frames;
+    c
 }
 
 /// Box colour of a re-initialised frame in the strip.
@@ -173,7 +182,7 @@ pub struct TrackInputs {
 /// `universal6d track`: one object over a sequence folder; one JSON per
 /// frame, `strip.png` (every k-th frame with its box: green tracked,
 /// amber re-initialised, grey hidden or lost) and a summary.
-pub fn track(a: &TrackInputs, m: &MethodArgs) -> Result<(), CliError> {
+pub fn track(a: &TrackInputs, t: &TrackerArgs, m: &MethodArgs) -> Result<(), CliError> {
     if !(a.depth_scale.is_finite() && a.depth_scale > 0.0) {
         return Err(CliError(format!(
             "--depth-scale {}: must be a positive number of metres per depth unit",
@@ -215,7 +224,7 @@ pub fn track(a: &TrackInputs, m: &MethodArgs) -> Result<(), CliError> {
     let reference = est
         .reference(mesh, category.clone())
         .map_err(|e| CliError(format!("{}: {e}", a.reference.display())))?;
-    let mut tracker = Tracker::new(est.clone(), reference);
+    let mut tracker = Tracker::new(est.clone(), reference).with_config(tracker_config(t))?;
     let progress = Progress::new(seq.frames.len());
     let mut tiles = Vec::new();
     let mut ms = Vec::new();
@@ -478,7 +487,7 @@ fn header(first: &str) -> String {
 /// per-frame estimator (from scratch, with each frame's mask) and the
 /// trivial baseline run on every k-th frame. Prints the tracking table,
 /// trivial baseline first, per category and the mean.
-pub fn bench_tracking(b: &BenchTracking, m: &MethodArgs) -> Result<(), CliError> {
+pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Result<(), CliError> {
     if b.sequences == 0 || b.frames == 0 || b.baseline_every == 0 {
         return Err(CliError(
             "--sequences, --frames and --baseline-every must be at least 1".into(),
@@ -513,7 +522,7 @@ pub fn bench_tracking(b: &BenchTracking, m: &MethodArgs) -> Result<(), CliError>
             objects.push((
                 o.id.clone(),
                 o.category.clone(),
-                Tracker::new(est.clone(), r.clone()),
+                Tracker::new(est.clone(), r.clone()).with_config(tracker_config(t))?,
                 r,
                 Series::new(&o.id, &o.category, b.frames),
                 Series::new(&o.id, &o.category, b.frames),
@@ -591,7 +600,7 @@ pub fn bench_tracking(b: &BenchTracking, m: &MethodArgs) -> Result<(), CliError>
     ];
     println!(
         "tracking benchmark: {} sequences of {} frames from seed {}, features {label}, masks {}, \
-         per-frame estimator and trivial baseline on every {} frame(s)",
+         per-frame estimator and trivial baseline on every {} frame(s); tracker: {:?}",
         b.sequences,
         b.frames,
         b.seed,
@@ -599,7 +608,8 @@ pub fn bench_tracking(b: &BenchTracking, m: &MethodArgs) -> Result<(), CliError>
             MaskUse::First => "first frame only",
             MaskUse::All => "every frame",
         },
-        b.baseline_every
+        b.baseline_every,
+        tracker_config(t)
     );
     println!(
         "unit: one {} forward at 224 px = {:.1} ms (mean of the start and the end of the run)\n",

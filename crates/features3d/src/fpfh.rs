@@ -17,10 +17,13 @@ pub struct PointIndex {
 
 impl PointIndex {
     /// Indexes `points` (their positions in the slice are the returned ids).
+    /// Points with a non-finite coordinate are left out: no query returns
+    /// them (the R*-tree cannot order them).
     pub fn new(points: &[Point3<f64>]) -> Self {
         let items = points
             .iter()
             .enumerate()
+            .filter(|(_, p)| p.coords.iter().all(|c| c.is_finite()))
             .map(|(i, p)| GeomWithData::new([p.x, p.y, p.z], i))
             .collect();
         Self {
@@ -248,6 +251,19 @@ mod tests {
                 Point3::from(c + Vector3::new(rad * th.cos(), y, rad * th.sin()) * r)
             })
             .collect()
+    }
+
+    #[test]
+    fn non_finite_points_are_left_out_of_the_index() {
+        let pts = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(f64::NAN, 0.0, 0.0),
+            Point3::new(1.0, 0.0, f64::INFINITY),
+            Point3::new(2.0, 0.0, 0.0),
+        ];
+        let index = PointIndex::new(&pts);
+        assert_eq!(index.nearest(&Point3::new(0.9, 0.0, 0.0), 4), vec![0, 3]);
+        assert_eq!(index.within(&Point3::new(1.0, 0.0, 0.0), 5.0), vec![0, 3]);
     }
 
     #[test]

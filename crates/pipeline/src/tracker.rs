@@ -51,10 +51,20 @@ pub struct TrackerConfig {
     /// Frames that get a full estimate, whose scale and shape are averaged
     /// and then kept.
     pub shape_frames: usize,
-    /// Side of the crop the agreement is measured in, pixels.
+    /// Side of the crop around the fitted points that the fit's
+    /// visibility is rendered in (at 4 times this), pixels.
     pub check_size: u32,
     /// Surface samples of the reference the fit pairs depth points with.
     pub samples: usize,
+    /// Fit against the surface seen so far (the depth points of the
+    /// tracked frames, in the object frame) once there is enough of it,
+    /// rather than against the reference; off: always the reference.
+    pub seen_surface: bool,
+    /// Start each frame from the last frame's motion applied again
+    /// (constant velocity); off (the default): from the last pose. On 3
+    /// development sequences of 100 frames it drifted: a fit's noise,
+    /// predicted again, integrates (10°5cm 58.5 against 79.0 without).
+    pub constant_velocity: bool,
 }
 
 impl Default for TrackerConfig {
@@ -70,7 +80,9 @@ impl Default for TrackerConfig {
             min_mask_iou: 0.3,
             shape_frames: 1,
             check_size: 64,
-            samples: 10000,
+            samples: 10_000,
+            seen_surface: true,
+            constant_velocity: false,
         }
     }
 }
@@ -181,6 +193,22 @@ struct Shape {
     count: usize,
 }
 
+/// A full estimate and what it would make the track.
+struct Estimated {
+    est: PoseEstimate,
+    estimate_ms: f64,
+    shape: Shape,
+    /// Its pose with the kept scale.
+    pose: Sim3,
+    agreement: f64,
+    visible: f64,
+    seen: Mask,
+}
+
+/// Frames a lost track coasts before it tries a full estimate again after
+/// a failed one (each costs about 8 forwards).
+const RETRY_FRAMES: usize = 10;
+
 /// A fit of one frame: the pose and the depth points it was fitted to.
 struct Fitted {
     pose: Sim3,
@@ -216,14 +244,41 @@ fn plausible_motion(motion: &Sim3, size: f64) -> Sim3 {
     }
 }
 
+/// Whether every entry of `p` is finite.
+fn finite(p: &Sim3) -> bool {
+    p.scale.is_finite()
+        && p.translation.iter().all(|v| v.is_finite())
+        && p.rotation.matrix().iter().all(|v| v.is_finite())
+}
+
+/// Half of a rigid motion: half the rotation angle about the same axis,
+/// half the translation.
+fn halved(motion: &Sim3) -> Sim3 {
+    // The log map, halved; a rotation whose log is not finite (rounding
+    // off the rotation group) fades to the identity.
+    let half = motion.rotation.scaled_axis() / 2.0;
+    let rotation = if half.iter().all(|v| v.is_finite()) {
+        nalgebra::Rotation3::new(half)
+    } else {
+        nalgebra::Rotation3::identity()
+    };
+    Sim3 {
+        rotation,
+        translation: motion.translation / 2.0,
+        scale: 1.0,
+    }
+}
+
 /// Voxel side of the seen surface, in reference units (unit diagonal).
-const CLOUD_VOXEL: f64 = 0.015;
+const CLOUD_VOXEL: f64 = 0.02;
 /// Most points of the seen surface.
-const CLOUD_MAX: usize = 15_000;
+const CLOUD_MAX: usize = 60_000;
 
 /// Points of the seen surface from which the fit uses it instead of the
 /// reference.
 const MIN_CLOUD: usize = 200;
+/// Depth points overlapping the seen surface from which the fit uses it.
+const MIN_OVERLAP: usize = 50;
 
 /// The object's surface as the tracker has seen it, in the reference's
 /// (normalised) frame: depth points of the tracked frames, one per voxel
@@ -234,7 +289,7 @@ const MIN_CLOUD: usize = 200;
 #[derive(Debug, Clone, Default)]
 struct Cloud {
     samples: SurfaceSamples,
-    cells: std::collections::HashMap<(i64, i64, i64), ()>,
+    cells: std::collections::HashSet<(i64, i64, i64)>,
     /// Voxel side, reference units.
     voxel: f64,
     /// Most points kept.
@@ -260,7 +315,7 @@ impl Cloud {
             let q = inv.apply(p);
             let key = (q.coords / self.voxel).map(f64::floor);
             let key = (key.x as i64, key.y as i64, key.z as i64);
-            if self.cells.insert(key, ()).is_none() {
+            if self.cells.insert(key) {
                 self.samples.points.push(q);
                 self.samples.normals.push(pose.rotation.inverse() * n);
             }
@@ -307,6 +362,8 @@ pub struct Tracker {
     /// The camera-frame motion of the last tracked frame (constant-velocity
     /// prediction); identity after a full estimate.
     velocity: Sim3,
+    /// Frames until a lost track may try a full estimate again.
+    retry_in: usize,
     frames: usize,
     reinitialisations: usize,
 }
@@ -349,6 +406,7 @@ impl Tracker {
             cloud: Cloud::default(),
             last: None,
             velocity: Sim3::identity(),
+            retry_in: 0,
             frames: 0,
             reinitialisations: 0,
         }
@@ -421,10 +479,8 @@ impl Tracker {
             .is_none_or(|s| s.count < self.config.shape_frames);
         let mut state = match (&self.last, mask) {
             (None, None) => return Err(PipelineError::EmptyMask),
-            (None, Some(m)) => self.initialise(frame, m, TrackStatus::Initialised)?,
-            (Some(_), Some(m)) if averaging => {
-                self.initialise(frame, m, TrackStatus::Initialised)?
-            }
+            (None, Some(m)) => self.initialise(frame, m)?,
+            (Some(_), Some(m)) if averaging => self.initialise(frame, m)?,
             (Some(_), _) => self.follow(frame, mask)?,
         };
         self.frames += 1;
@@ -434,14 +490,10 @@ impl Tracker {
         Ok(state)
     }
 
-    /// A full estimate; its scale and shape are averaged into the kept
-    /// ones while fewer than `shape_frames` have been, else replaced by them.
-    fn initialise(
-        &mut self,
-        frame: &RgbdFrame,
-        mask: &Mask,
-        status: TrackStatus,
-    ) -> Result<TrackState, PipelineError> {
+    /// A full estimate, and the shape it leaves: its scale and shape are
+    /// averaged into the kept ones while fewer than `shape_frames` have
+    /// been, else the kept ones stand. Changes nothing.
+    fn full_estimate(&self, frame: &RgbdFrame, mask: &Mask) -> Result<Estimated, PipelineError> {
         let t = Instant::now();
         let est = self.estimator.estimate(frame, mask, &self.reference)?;
         let estimate_ms = ms(t);
@@ -449,68 +501,91 @@ impl Tracker {
             .refinement
             .as_ref()
             .map_or(Vector3::repeat(1.0), |r| r.axis_scale);
-        let shape = match self.shape.take() {
+        let shape = match self.shape.clone() {
             Some(s) if s.count >= self.config.shape_frames => s,
-            Some(s) => {
-                let n = s.count as f64;
-                let mean = |a: f64, b: f64| (a * n + b) / (n + 1.0);
+            previous => {
+                let (scale, extents, axis_scale, count) = match previous {
+                    Some(s) => {
+                        let n = s.count as f64;
+                        (
+                            (s.scale * n + est.pose.scale) / (n + 1.0),
+                            (s.extents * n + est.extents) / (n + 1.0),
+                            (s.axis_scale * n + axis) / (n + 1.0),
+                            s.count + 1,
+                        )
+                    }
+                    None => (est.pose.scale, est.extents, axis, 1),
+                };
+                let mut mesh = self.reference.mesh.clone();
+                for p in &mut mesh.positions {
+                    p.coords.component_mul_assign(&axis_scale.cast());
+                }
                 Shape {
-                    scale: mean(s.scale, est.pose.scale),
-                    extents: (s.extents * n + est.extents) / (n + 1.0),
-                    axis_scale: (s.axis_scale * n + axis) / (n + 1.0),
-                    count: s.count + 1,
-                    mesh: s.mesh,
-                    samples: s.samples,
+                    samples: Arc::new(SurfaceSamples::new(&mesh, self.config.samples)),
+                    mesh,
+                    scale,
+                    extents,
+                    axis_scale,
+                    count,
                 }
             }
-            None => Shape {
-                mesh: self.reference.mesh.clone(),
-                samples: Arc::new(SurfaceSamples::default()),
-                scale: est.pose.scale,
-                extents: est.extents,
-                axis_scale: axis,
-                count: 1,
-            },
-        };
-        let mut mesh = self.reference.mesh.clone();
-        for p in &mut mesh.positions {
-            p.coords.component_mul_assign(&shape.axis_scale.cast());
-        }
-        let samples = Arc::new(SurfaceSamples::new(&mesh, self.config.samples));
-        let shape = Shape {
-            mesh,
-            samples,
-            ..shape
         };
         let pose = Sim3 {
             scale: shape.scale,
             ..est.pose
         };
-        let extents = shape.extents;
-        self.shape = Some(shape);
-        self.seed_cloud(frame, mask, &pose)?;
-        let (agree, visible, silhouette) = self.check(frame, &pose)?;
-        self.last = Some((pose, silhouette.clone()));
+        let (agreement, visible, seen) = self.check(&shape, frame, &pose)?;
+        Ok(Estimated {
+            est,
+            estimate_ms,
+            shape,
+            pose,
+            agreement,
+            visible,
+            seen,
+        })
+    }
+
+    /// Makes a full estimate the track's state: the shape, the pose, the
+    /// seen surface started afresh from its frame.
+    fn commit(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        e: Estimated,
+        status: TrackStatus,
+    ) -> Result<TrackState, PipelineError> {
+        let extents = e.shape.extents;
+        self.shape = Some(e.shape);
+        self.seed_cloud(frame, mask, &e.pose)?;
+        self.last = Some((e.pose, e.seen.clone()));
         self.velocity = Sim3::identity();
+        self.retry_in = 0;
         Ok(TrackState {
             frame: 0,
-            pose,
+            pose: e.pose,
             extents,
             status,
-            agreement: agree,
-            visible,
-            mask: silhouette,
+            agreement: e.agreement,
+            visible: e.visible,
+            mask: e.seen,
             reinitialisations: 0,
-            warnings: est.warnings.clone(),
-            estimate: Some(est),
+            warnings: e.est.warnings.clone(),
+            estimate: Some(e.est),
             timings: TrackTimings {
                 total_ms: 0.0,
-                estimate_ms,
+                estimate_ms: e.estimate_ms,
             },
         })
     }
 
-    /// Fits the previous pose to this frame, or starts again when lost.
+    /// The first frame(s): a full estimate, whatever it scores.
+    fn initialise(&mut self, frame: &RgbdFrame, mask: &Mask) -> Result<TrackState, PipelineError> {
+        let e = self.full_estimate(frame, mask)?;
+        self.commit(frame, mask, e, TrackStatus::Initialised)
+    }
+
+    /// Fits the predicted pose to this frame, or starts again when lost.
     fn follow(
         &mut self,
         frame: &RgbdFrame,
@@ -521,15 +596,15 @@ impl Tracker {
             return Err(PipelineError::EmptyMask);
         };
         // Constant velocity: the last frame's motion again.
-        let previous = self.velocity.compose(&last);
+        let predicted = self.velocity.compose(&last);
         let cfg = self.config;
         let region = match mask {
             Some(m) => m.clone(),
             None => silhouette.grown(cfg.search_px),
         };
-        let fitted = self.fit(frame, &region, &shape, &previous)?;
-        let pose = fitted.as_ref().map_or(previous, |f| f.pose);
-        let (agree, visible, seen) = self.check(frame, &pose)?;
+        let fitted = self.fit(frame, &region, &shape, &predicted)?;
+        let pose = fitted.as_ref().map_or(predicted, |f| f.pose);
+        let (agree, visible, seen) = self.check(&shape, frame, &pose)?;
         let mask_iou = match mask {
             Some(m) => seen.iou(m)?,
             None => 1.0,
@@ -553,58 +628,60 @@ impl Tracker {
             .filter(|_| !lost && visible >= cfg.min_visible)
         {
             self.cloud.add(&f.points, &f.normals, &pose);
-            self.velocity = plausible_motion(&pose.compose(&last.inverse()), pose.scale);
+            if cfg.constant_velocity {
+                self.velocity = plausible_motion(&pose.compose(&last.inverse()), pose.scale);
+            }
             self.last = Some((pose, seen.clone()));
+            self.retry_in = 0;
             return Ok(state(TrackStatus::Tracked, pose, agree, visible, seen));
         }
-        // Nothing contradicts the previous pose (what is seen there is in
-        // front of it, or agrees): the object is hidden, not gone — an
-        // occluder passing in front of it can drag the fit off, so the
-        // previous pose is kept, and the search stays where it was seen.
-        let (agree_before, visible_before, _) = self.check(frame, &previous)?;
-        if !lost || (mask.is_none() && agree_before >= cfg.min_agreement) {
-            // Coast: the predicted pose stands until the object is seen.
-            self.last = Some((previous, silhouette.clone()));
-            return Ok(state(
-                TrackStatus::Hidden,
-                previous,
-                agree_before,
-                visible_before,
-                silhouette,
-            ));
+        // Coast on the prediction (it stands until the object is seen):
+        // when nothing contradicts it (what is seen there is in front of
+        // it, or agrees), the object is hidden, not gone — an occluder
+        // passing in front of it can drag the fit off; and after a failed
+        // re-initialisation, for RETRY_FRAMES frames.
+        let (agree_before, visible_before, _) = self.check(&shape, frame, &predicted)?;
+        let hidden = !lost || (mask.is_none() && agree_before >= cfg.min_agreement);
+        // Coasting, the motion fades (halves each frame): a prediction
+        // extrapolated for many frames runs away.
+        self.velocity = halved(&self.velocity);
+        if hidden || self.retry_in > 0 {
+            self.retry_in = self.retry_in.saturating_sub(1);
+            self.last = Some((predicted, silhouette.clone()));
+            let status = if hidden {
+                TrackStatus::Hidden
+            } else {
+                TrackStatus::Lost
+            };
+            return Ok(state(status, predicted, agree_before, visible_before, silhouette));
         }
         // Lost: from scratch, on the given mask or the searched region's
-        // pixels near the object's depth.
+        // pixels near the object's depth. Adopted only when it agrees with
+        // the depth; else the prediction stands and the next attempt waits.
         let restart = match mask {
             Some(m) => m.clone(),
-            None => self.near_depth(frame, &region, &previous)?,
+            None => self.near_depth(frame, &region, &shape, &predicted)?,
+        };
+        let lost_state = |this: &mut Self| {
+            this.retry_in = RETRY_FRAMES;
+            this.last = Some((predicted, silhouette.clone()));
+            state(TrackStatus::Lost, predicted, agree_before, visible_before, silhouette.clone())
         };
         if restart.count() < crate::MIN_MASK_PX {
-            return Ok(state(
-                TrackStatus::Lost,
-                previous,
-                agree,
-                visible,
-                silhouette,
-            ));
+            return Ok(lost_state(self));
         }
         self.reinitialisations += 1;
-        match self.initialise(frame, &restart, TrackStatus::Reinitialised) {
-            Ok(s) if s.agreement >= cfg.min_agreement => Ok(s),
-            Ok(s) => {
-                self.last = Some((s.pose, s.mask.clone()));
-                Ok(TrackState {
-                    status: TrackStatus::Lost,
-                    ..s
-                })
+        match self.full_estimate(frame, &restart) {
+            Ok(e) if e.agreement >= cfg.min_agreement && e.visible >= cfg.min_visible => {
+                self.commit(frame, &restart, e, TrackStatus::Reinitialised)
             }
-            Err(PipelineError::NoPose(_)) => Ok(state(
-                TrackStatus::Lost,
-                previous,
-                agree,
-                visible,
-                silhouette,
-            )),
+            Ok(e) => {
+                let mut s = lost_state(self);
+                s.timings.estimate_ms = e.estimate_ms;
+                s.warnings = e.est.warnings;
+                Ok(s)
+            }
+            Err(PipelineError::NoPose(_)) => Ok(lost_state(self)),
             Err(e) => Err(e),
         }
     }
@@ -630,7 +707,7 @@ impl Tracker {
             .map(|v| from.apply(v))
             .collect();
         let index = PointIndex::new(&posed);
-        let gate = (cfg.gate * from.scale * shape.mesh.diagonal()).max(0.01);
+        let gate = self.gate(shape, from);
         let k = frame.intrinsics();
         let depth = frame.depth();
         let near = Mask::from_fn(region.width(), region.height(), |u, v| {
@@ -656,9 +733,12 @@ impl Tracker {
     }
 
     /// Rigid point-to-plane ICP from `from` to the depth points of
-    /// [`Tracker::near_target`]: against the surface seen so far once it
-    /// has [`MIN_CLOUD`] points, else against the reference. Returns the
-    /// pose and the fitted points; `None` with too few such points.
+    /// [`Tracker::near_target`]. Against the surface seen so far, with the
+    /// points that overlap it (within the gate of it at `from`), once it
+    /// has [`MIN_CLOUD`] points and the overlap [`MIN_OVERLAP`]: a part
+    /// coming into view is not pulled onto the seen part's edge, and joins
+    /// the seen surface after the fit. Else against the reference. Returns
+    /// the pose and all the near points; `None` with too few.
     fn fit(
         &self,
         frame: &RgbdFrame,
@@ -670,24 +750,40 @@ impl Tracker {
             return Ok(None);
         };
         let rounds = self.config.icp_iterations;
-        let (pose, _) = if self.cloud.samples.points.len() >= MIN_CLOUD {
-            icp_point_to_plane(
-                &self.cloud.samples,
-                Visibility::Facing,
-                from,
-                &target,
-                rounds,
-            )?
-        } else {
-            icp_point_to_plane(
+        let cloud = &self.cloud.samples;
+        let overlap = (self.config.seen_surface && cloud.points.len() >= MIN_CLOUD).then(|| {
+            let posed: Vec<Point3<f64>> = cloud.points.iter().map(|p| from.apply(p)).collect();
+            let index = PointIndex::new(&posed);
+            let gate = self.gate(shape, from);
+            let mut t = target.clone();
+            t.points.retain(|p| {
+                index
+                    .nearest(p, 1)
+                    .first()
+                    .is_some_and(|&j| (posed[j] - p).norm() <= gate)
+            });
+            t
+        });
+        let (pose, _) = match overlap.filter(|t| t.points.len() >= MIN_OVERLAP) {
+            Some(t) => icp_point_to_plane(cloud, Visibility::Facing, from, &t, rounds)?,
+            None => icp_point_to_plane(
                 &shape.samples,
                 Visibility::Mesh(&shape.mesh),
                 from,
                 &target,
                 rounds,
-            )?
+            )?,
         };
+        if !finite(&pose) {
+            return Ok(None);
+        }
         Ok(Some(Fitted::new(pose, target.points)))
+    }
+
+    /// Depth points farther than this from the object's surface at `pose`
+    /// are not the object: `gate` of its size, at least 1 cm.
+    fn gate(&self, shape: &Shape, pose: &Sim3) -> f64 {
+        (self.config.gate * pose.scale * shape.mesh.diagonal()).max(0.01)
     }
 
     /// Starts the seen surface afresh from the depth points of `mask` near
@@ -710,15 +806,18 @@ impl Tracker {
     }
 
     /// Pixels of `region` whose depth lies within the object's depth range
-    /// at `pose`, widened by its size: where to look for it again.
+    /// at `pose`, widened by a quarter of its size: where to look for it
+    /// again.
     fn near_depth(
         &self,
         frame: &RgbdFrame,
         region: &Mask,
+        shape: &Shape,
         pose: &Sim3,
     ) -> Result<Mask, PipelineError> {
-        let shape = self.shape.as_ref().ok_or(PipelineError::EmptyMask)?;
-        let size = pose.scale * shape.mesh.diagonal();
+        // A quarter of the size in front and behind: an occluder nearer
+        // than that is not taken for the object.
+        let size = 0.25 * pose.scale * shape.mesh.diagonal();
         let zs = shape.mesh.positions.iter().map(|v| pose.apply(&v.cast()).z);
         let (lo, hi) = zs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| {
             (a.min(z), b.max(z))
@@ -732,8 +831,12 @@ impl Tracker {
 
     /// The pose against the depth: agreement, visible share, and the
     /// silhouette's pixels not hidden by a nearer surface (in the frame).
-    fn check(&self, frame: &RgbdFrame, pose: &Sim3) -> Result<(f64, f64, Mask), PipelineError> {
-        let shape = self.shape.as_ref().ok_or(PipelineError::EmptyMask)?;
+    fn check(
+        &self,
+        shape: &Shape,
+        frame: &RgbdFrame,
+        pose: &Sim3,
+    ) -> Result<(f64, f64, Mask), PipelineError> {
         let k = frame.intrinsics();
         let r = self.estimator.renderer.render(&shape.mesh, pose, k)?;
         let tol = self.config.depth_tolerance_m;

@@ -358,6 +358,9 @@ pub fn icp_point_to_plane(
         let Some(x) = a.cholesky().map(|ch| -ch.solve(&b)) else {
             break;
         };
+        if !x.iter().all(|v| v.is_finite()) {
+            break;
+        }
         let (w, t) = (
             Vector3::new(x[0], x[1], x[2]),
             Vector3::new(x[3], x[4], x[5]),
