@@ -667,7 +667,7 @@ impl Tracker {
             this.last = Some((predicted, silhouette.clone()));
             state(TrackStatus::Lost, predicted, agree_before, visible_before, silhouette.clone())
         };
-        if restart.count() < crate::MIN_MASK_PX {
+        if restart.count() < crate::SMALL_MASK_PX {
             return Ok(lost_state(self));
         }
         self.reinitialisations += 1;
@@ -681,8 +681,9 @@ impl Tracker {
                 s.warnings = e.est.warnings;
                 Ok(s)
             }
-            Err(PipelineError::NoPose(_)) => Ok(lost_state(self)),
-            Err(e) => Err(e),
+            // Whatever stopped the estimate (no pose, a region too small to
+            // describe), the track goes on coasting.
+            Err(_) => Ok(lost_state(self)),
         }
     }
 
