@@ -25,7 +25,10 @@ fn run(seed: u64, frames: usize) -> Result<(), Box<dyn std::error::Error>> {
     cfg.frames = frames;
     let seq = Sequence::new(seed, &cfg)?;
     let first = seq.frame(0)?;
-    let object = first.objects.first().ok_or("no object in the first frame")?;
+    let object = first
+        .objects
+        .first()
+        .ok_or("no object in the first frame")?;
     // A category-level reference: another instance of the category.
     let reference = estimator.reference(
         reference_instance(&object.category, 0)?,
@@ -37,16 +40,17 @@ fn run(seed: u64, frames: usize) -> Result<(), Box<dyn std::error::Error>> {
         let f = if i == 0 { first.clone() } else { seq.frame(i)? };
         let mask = (i == 0).then_some(&object.mask);
         let s = tracker.track(&f.frame, mask)?;
-        let error = f.objects.iter().find(|o| o.id == object.id).map_or(
-            "not visible".to_string(),
-            |gt| {
-                format!(
-                    "{:5.1} deg {:5.2} cm",
-                    gt.pose.rotation_angle_rad(&s.pose).to_degrees(),
-                    (gt.pose.translation - s.pose.translation).norm() * 100.0
-                )
-            },
-        );
+        let error =
+            f.objects
+                .iter()
+                .find(|o| o.id == object.id)
+                .map_or("not visible".to_string(), |gt| {
+                    format!(
+                        "{:5.1} deg {:5.2} cm",
+                        gt.pose.rotation_angle_rad(&s.pose).to_degrees(),
+                        (gt.pose.translation - s.pose.translation).norm() * 100.0
+                    )
+                });
         println!(
             "frame {i:3} {:>13} {:6.1} ms  {error}",
             format!("{:?}", s.status),

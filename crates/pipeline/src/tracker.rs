@@ -653,7 +653,13 @@ impl Tracker {
             } else {
                 TrackStatus::Lost
             };
-            return Ok(state(status, predicted, agree_before, visible_before, silhouette));
+            return Ok(state(
+                status,
+                predicted,
+                agree_before,
+                visible_before,
+                silhouette,
+            ));
         }
         // Lost: from scratch, on the given mask or the searched region's
         // pixels near the object's depth. Adopted only when it agrees with
@@ -665,7 +671,13 @@ impl Tracker {
         let lost_state = |this: &mut Self| {
             this.retry_in = RETRY_FRAMES;
             this.last = Some((predicted, silhouette.clone()));
-            state(TrackStatus::Lost, predicted, agree_before, visible_before, silhouette.clone())
+            state(
+                TrackStatus::Lost,
+                predicted,
+                agree_before,
+                visible_before,
+                silhouette.clone(),
+            )
         };
         if restart.count() < crate::SMALL_MASK_PX {
             return Ok(lost_state(self));
