@@ -571,11 +571,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
             if !boxes.is_empty() {
                 let refs: Vec<(&Sim3, &nalgebra::Vector3<f64>, [u8; 3])> =
                     boxes.iter().map(|(p, e, c)| (p, e, *c)).collect();
-                tiles.push(strip_tile(
-                    f.frame.color(),
-                    &f.frame.intrinsics().clone(),
-                    &refs,
-                ));
+                tiles.push(strip_tile(f.frame.color(), f.frame.intrinsics(), &refs));
             }
             progress.tick(q * b.frames + i + 1, &format!("sequence {seed} frame {i}"));
         }
