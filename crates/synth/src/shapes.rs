@@ -68,10 +68,23 @@ impl Builder {
     /// An axis-aligned box `[lo, hi]` (each face its own vertices), mapped
     /// through `rot` and `offset`.
     fn cuboid(&mut self, lo: Vector3<f64>, hi: Vector3<f64>, frame: &Frame, paint: &Paint) {
+        self.cuboid_faces(lo, hi, frame, |_, _| paint);
+    }
+
+    /// A box whose face `(axis, side)` (side 0 at `lo`, 1 at `hi`) gets
+    /// the paint `face(axis, side)`.
+    fn cuboid_faces<'p>(
+        &mut self,
+        lo: Vector3<f64>,
+        hi: Vector3<f64>,
+        frame: &Frame,
+        face: impl Fn(usize, usize) -> &'p Paint,
+    ) {
         let n = 4;
         // 6 faces: (fixed axis, side, u axis, v axis).
         for (axis, side) in [(0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1)] {
             let (ua, va) = ((axis + 1) % 3, (axis + 2) % 3);
+            let paint = face(axis, side);
             self.grid(n, n, false, |i, j| {
                 let mut p = Vector3::zeros();
                 p[axis] = if side == 0 { lo[axis] } else { hi[axis] };
@@ -249,25 +262,35 @@ pub(crate) fn instance_parts(
             let d = w * rng.random_range(0.65..0.78); // along x
             let t = rng.random_range(0.012..0.022);
             let open = rng.random_range(95f64..135.0).to_radians();
-            b.cuboid(
+            // The inner faces look like a laptop's: a keyboard on the
+            // base's top face, a dark display on the screen's front face;
+            // the outside is the paint. No extra draws from `rng`.
+            let keyboard = Paint {
+                base: [0.2, 0.2, 0.22],
+                accent: paint.base.map(|c| c * 0.6),
+                pattern: crate::Pattern::Checker(3, 3),
+            };
+            let display = Paint::plain([0.16, 0.18, 0.24]);
+            b.cuboid_faces(
                 Vector3::new(-d / 2.0, 0.0, -w / 2.0),
                 Vector3::new(d / 2.0, t, w / 2.0),
                 &Frame::identity(),
-                paint,
+                |axis, side| if (axis, side) == (1, 1) { &keyboard } else { paint },
             );
-            // Screen: hinged at x = -d/2, rotated up from the base by `open`.
+            // Screen: hinged at x = -d/2, rotated up from the base by
+            // `open` about z, so that it rises at -x (its local x axis turns
+            // from along the base to (cos open, sin open)); its local y = 0
+            // face is the display, facing the keyboard.
             let frame = Frame {
-                rotation: Rotation3::from_axis_angle(
-                    &Vector3::z_axis(),
-                    -(std::f64::consts::PI - open),
-                ),
+                rotation: Rotation3::from_axis_angle(&Vector3::z_axis(), open),
                 offset: Vector3::new(-d / 2.0, t, 0.0),
             };
-            b.cuboid(
+            let outside = paint.darker();
+            b.cuboid_faces(
                 Vector3::new(0.0, 0.0, -w / 2.0),
                 Vector3::new(d, t * 0.6, w / 2.0),
                 &frame,
-                &paint.darker(),
+                |axis, side| if (axis, side) == (1, 0) { &display } else { &outside },
             );
         }
         Category::Camera => {
@@ -384,6 +407,50 @@ mod tests {
         );
         assert!(mug.positions[0].x < -0.005, "{}", mug.positions[0]);
         assert!(instance(&Category::Other("x".into()), &mut rng, &paint).is_err());
+    }
+
+    /// The laptop follows the NOCS / Wild6D template convention: the base
+    /// lies at the bottom of the box, the screen rises from the hinge at
+    /// `-x`, and the inner faces (keyboard, display) differ from the
+    /// outside. (It used to fold the screen below the base, a tent.)
+    #[test]
+    fn laptop_screen_rises_at_minus_x_above_its_base() {
+        let paint = Paint::plain([0.5, 0.3, 0.2]);
+        for seed in 0..20 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let m = instance(&Category::Laptop, &mut rng, &paint).unwrap();
+            let e = m.extents();
+            let (lo, hi) = (-e / 2.0, e / 2.0);
+            // The top fifth of the box is the screen's far edge, behind
+            // the hinge; the bottom fifth is the base, spanning x.
+            let top: Vec<_> = m
+                .positions
+                .iter()
+                .filter(|p| f64::from(p.y) > hi.y - 0.2 * e.y)
+                .collect();
+            assert!(!top.is_empty(), "seed {seed}");
+            for p in &top {
+                assert!(f64::from(p.x) < lo.x + 0.35 * e.x, "seed {seed}: {p}");
+            }
+            let bottom_x = m
+                .positions
+                .iter()
+                .filter(|p| f64::from(p.y) < lo.y + 0.01)
+                .map(|p| f64::from(p.x))
+                .fold(f64::NEG_INFINITY, f64::max);
+            assert!(bottom_x > hi.x - 1e-4, "seed {seed}: {bottom_x}");
+            // Taller than the base's thickness: the screen stands up.
+            assert!(e.y > 0.15, "seed {seed}: {e}");
+            // Inner faces are painted apart from the outside.
+            let distinct: std::collections::BTreeSet<[u32; 3]> = m
+                .colors
+                .as_ref()
+                .unwrap()
+                .iter()
+                .map(|c| c.map(f32::to_bits))
+                .collect();
+            assert!(distinct.len() >= 4, "seed {seed}: {distinct:?}");
+        }
     }
 
     #[test]
