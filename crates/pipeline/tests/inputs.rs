@@ -13,9 +13,16 @@ use universal6d_pipeline::{
 };
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
-/// Scene 3, the coarse estimator and the reference of its first object.
+/// The first scene from seed 3 whose first object raises no input warning
+/// (inside the frame, not tiny, with depth), the coarse estimator and that
+/// object's reference. (Scene 3's first object was such an object until
+/// the laptop's shape changed the layouts; it is now a bowl cut off by
+/// the image border.)
 fn first_object() -> (universal6d_synth::Scene, Estimator, ReferenceModel) {
-    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let scene = (3..)
+        .map(|seed| generate(seed, &SceneConfig::default()).unwrap())
+        .find(|s| universal6d_pipeline::input_warnings(&s.frame, &s.objects[0].mask).is_empty())
+        .unwrap();
     let est = coarse();
     let o = &scene.objects[0];
     let reference = est
@@ -314,7 +321,15 @@ fn a_dense_reference_is_simplified_to_the_budget_and_still_estimated() {
 /// model in millimetres is flagged.
 #[test]
 fn a_known_scale_is_kept_and_the_model_frame_pose_is_rigid() {
-    let scene = generate(3, &SceneConfig::default()).unwrap();
+    // The first can of the scenes from seed 0.
+    let scene = (0..)
+        .map(|seed| generate(seed, &SceneConfig::default()).unwrap())
+        .find(|s| {
+            s.objects
+                .iter()
+                .any(|o| o.category == universal6d_pipeline::Category::Can)
+        })
+        .unwrap();
     let mut config = EstimatorConfig::default();
     config.known_scale = true;
     let est = Estimator::builder()
@@ -326,7 +341,6 @@ fn a_known_scale_is_kept_and_the_model_frame_pose_is_rigid() {
         .objects
         .iter()
         .find(|o| o.category == universal6d_pipeline::Category::Can)
-        .or(scene.objects.first())
         .unwrap();
     let r = est.reference(o.mesh.clone(), o.category.clone()).unwrap();
     assert!(r.warnings.is_empty(), "{:?}", r.warnings);

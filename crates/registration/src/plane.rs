@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 
-use crate::{Estimator, InlierCount, RansacConfig, RansacResult, Result, UniformSampler, ransac};
+use crate::{Estimator, Msac, RansacConfig, RansacResult, Result, UniformSampler, ransac};
 
 /// A plane `normal · p + offset = 0` with a unit normal.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -78,8 +78,11 @@ impl Estimator for PlaneEstimator {
     }
 }
 
-/// Fits a plane to `points` with RANSAC (inlier counting) and a final PCA
-/// refit on the inliers.
+/// Fits a plane to `points` with RANSAC ([`crate::Msac`] scoring, the
+/// truncated quadratic) and a final PCA refit on the inliers. (Inlier
+/// counting, used before, kept whichever 3-point
+/// sample first covered a noisy table ring, several degrees off: the least
+/// squares refit counts no more inliers, so it never won.)
 ///
 /// # Errors
 /// An invalid configuration. Too few points give a result without a model.
@@ -100,7 +103,7 @@ impl Estimator for PlaneEstimator {
 /// ```
 pub fn fit_plane(points: &[Point3<f64>], config: &RansacConfig) -> Result<RansacResult<Plane>> {
     let mut sampler = UniformSampler::new(config.seed);
-    ransac(&PlaneEstimator, &InlierCount, &mut sampler, points, config)
+    ransac(&PlaneEstimator, &Msac, &mut sampler, points, config)
 }
 
 /// The plane an object stands on, fitted around its mask.
@@ -168,6 +171,42 @@ mod tests {
     use super::*;
     use crate::Threshold;
     use rand::{Rng, SeedableRng};
+
+    /// A table seen by a noisy sensor: every point lies within the
+    /// threshold of the plane, so any 3-point sample counts them all. The
+    /// fit must still be the least-squares plane, not the first sample.
+    #[test]
+    fn a_noisy_plane_inside_the_threshold_is_fitted_by_least_squares() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let normal = Vector3::new(0.1, 1.0, 0.4).normalize();
+        let (u, v) = (
+            normal.cross(&Vector3::x()).normalize(),
+            normal.cross(&Vector3::z()).normalize(),
+        );
+        for trial in 0..10 {
+            let mut pts: Vec<Point3<f64>> = (0..2000)
+                .map(|_| {
+                    Point3::from(
+                        u * rng.random_range(-0.05..0.05)
+                            + v * rng.random_range(-0.05..0.05)
+                            + normal * (0.6 + rng.random_range(-0.002..0.002)),
+                    )
+                })
+                .collect();
+            // 1 % of the ring on something standing 1.5 cm proud.
+            for p in pts.iter_mut().take(20) {
+                *p += normal * 0.015;
+            }
+            let cfg = RansacConfig {
+                threshold: Threshold::Absolute(0.01),
+                seed: trial,
+                ..RansacConfig::default()
+            };
+            let plane = fit_plane(&pts, &cfg).unwrap().model.unwrap();
+            let err = plane.normal.dot(&normal).abs().min(1.0).acos().to_degrees();
+            assert!(err < 0.3, "trial {trial}: {err} deg");
+        }
+    }
 
     #[test]
     fn recovers_a_tilted_plane_among_outliers() {

@@ -279,8 +279,15 @@ struct Scorer<'a, E: Estimator, C> {
 
 impl<E: Estimator, C: Consensus> Scorer<'_, E, C> {
     /// Scores `model`, filling `inliers`. Returns `None` as soon as the
-    /// score can no longer exceed `to_beat` (every datum adds at most 1).
-    fn score(&mut self, model: &E::Model, inliers: &mut Vec<usize>, to_beat: f64) -> Option<f64> {
+    /// score can no longer exceed `to_beat` (every datum adds at most 1),
+    /// or, with `ties`, can no longer reach it.
+    fn score(
+        &mut self,
+        model: &E::Model,
+        inliers: &mut Vec<usize>,
+        to_beat: f64,
+        ties: bool,
+    ) -> Option<f64> {
         inliers.clear();
         let n = self.data.len();
         let mut score = 0.0;
@@ -293,14 +300,19 @@ impl<E: Estimator, C: Consensus> Scorer<'_, E, C> {
                 }
             }
             let remaining = n.saturating_sub((b + 1) * BLOCK) as f64;
-            if score + remaining <= to_beat {
+            let reach = score + remaining;
+            if reach < to_beat || (!ties && reach == to_beat) {
                 return None;
             }
         }
         Some(score)
     }
 
-    /// Repeated refit on the inliers while the score improves.
+    /// Repeated refit on the inliers while the score does not get worse.
+    /// A tie is taken: the least-squares refit on the same inliers is the
+    /// better model. (With [`InlierCount`] a refit can rarely add inliers
+    /// when all data already are; refusing ties left a plane at its
+    /// 3-point sample, several degrees off on a noisy table ring.)
     fn polish(
         &mut self,
         model: &mut E::Model,
@@ -316,7 +328,7 @@ impl<E: Estimator, C: Consensus> Scorer<'_, E, C> {
             let Some(cand) = self.est.refit(self.data, inliers) else {
                 break;
             };
-            match self.score(&cand, &mut cand_inliers, *score) {
+            match self.score(&cand, &mut cand_inliers, *score, true) {
                 Some(s) => {
                     *model = cand;
                     *score = s;
@@ -392,7 +404,7 @@ where
             continue;
         }
         let best_score = best.as_ref().map_or(f64::NEG_INFINITY, |b| b.1);
-        let Some(mut score) = scorer.score(&model, &mut inliers, best_score) else {
+        let Some(mut score) = scorer.score(&model, &mut inliers, best_score, false) else {
             continue;
         };
         if inliers.len() < config.min_inliers {
