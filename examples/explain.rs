@@ -80,8 +80,8 @@ fn explain(
             e.warnings
         );
         println!(
-            "  {:<28} {:>6} {:>6} {:>6} {:>6} {:>7} {:>7} {:>7}",
-            "hypothesis", "iou", "depth", "feat", "up", "score", "full°", "sym°"
+            "  {:<28} {:>6} {:>6} {:>6} {:>6} {:>7} {:>7} {:>7} {:>6} {:>6}",
+            "hypothesis", "iou", "depth", "feat", "up", "score", "full°", "sym°", "cm", "s/gt"
         );
         for (i, h) in e.hypotheses.iter().enumerate() {
             let p = ObjectPose::new(gt.category.clone(), h.pose, e.extents);
@@ -89,7 +89,7 @@ fn explain(
             let f =
                 |g: fn(&universal6d_pipeline::CompareScore) -> f64| c.map_or(f64::NAN, |c| g(&c));
             println!(
-                "{} {:<28} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>7.4} {:>7.1} {:>7.1}",
+                "{} {:<28} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>7.4} {:>7.1} {:>7.1} {:>6.1} {:>6.2}",
                 if i == e.chosen { "*" } else { " " },
                 format!("{:?}", h.source),
                 f(|c| c.iou),
@@ -98,7 +98,9 @@ fn explain(
                 f(|c| c.upright),
                 f(|c| c.score()),
                 full(&p),
-                sym(&p)
+                sym(&p),
+                (h.pose.translation - gt.pose.translation).norm() * 100.0,
+                h.pose.scale * e.extents.norm() / (gt.pose.scale * gt.extents.norm())
             );
         }
     }

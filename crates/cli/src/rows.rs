@@ -391,6 +391,8 @@ pub(crate) fn rows(
         turns.expand_top = true;
         let mut visible = turns;
         visible.visible_iou = true;
+        let mut best4 = HypothesisConfig::default();
+        best4.local_fit = 4;
         let steps = [
             (
                 first,
@@ -405,9 +407,14 @@ pub(crate) fn rows(
             ),
             (visible, UprightConfig::default(), "+ occlusion-aware IoU"),
             (
+                best4,
+                UprightConfig::default(),
+                "+ feature agreement, local fit of the 4 best",
+            ),
+            (
                 HypothesisConfig::default(),
                 UprightConfig::default(),
-                "+ feature agreement (default)",
+                "+ local fit of every hypothesis (default)",
             ),
         ];
         for (hypotheses, upright, what) in steps {

@@ -232,11 +232,20 @@ pub struct HypothesisConfig {
     /// Fit this many of the best-scoring hypotheses to the target's depth
     /// points with a short scaled ICP (8 rounds) and score them again
     /// before choosing (0: off). A turned pose starts off-centre and
-    /// mis-scaled; fitted, it competes on its best footing.
+    /// mis-scaled; fitted, it competes on its best footing. The default,
+    /// [`HypothesisConfig::FIT_ALL`], fits every hypothesis: a spin keeps
+    /// the translation and scale its view's fit found for another
+    /// rotation, so unfitted, the right rotation often loses to a wrong
+    /// one that was fitted (a mug's handle, a camera's lens).
     pub local_fit: usize,
 }
 
 impl HypothesisConfig {
+    /// [`HypothesisConfig::local_fit`] for "every hypothesis": more than
+    /// the default configuration makes (4 views, then 7 spins, 2 flips and
+    /// 8 upright poses around each of at most 2 views: 38).
+    pub const FIT_ALL: usize = 64;
+
     /// No hypotheses: the most confident view wins (the paper's rule).
     pub const OFF: Self = Self {
         per_view: false,
@@ -275,7 +284,7 @@ impl Default for HypothesisConfig {
             features: true,
             visible_iou: true,
             expand_top: true,
-            local_fit: 4,
+            local_fit: Self::FIT_ALL,
             ..Self::SPINS_ONLY
         }
     }
