@@ -275,7 +275,13 @@ pub(crate) fn instance_parts(
                 Vector3::new(-d / 2.0, 0.0, -w / 2.0),
                 Vector3::new(d / 2.0, t, w / 2.0),
                 &Frame::identity(),
-                |axis, side| if (axis, side) == (1, 1) { &keyboard } else { paint },
+                |axis, side| {
+                    if (axis, side) == (1, 1) {
+                        &keyboard
+                    } else {
+                        paint
+                    }
+                },
             );
             // Screen: hinged at x = -d/2, rotated up from the base by
             // `open` about z, so that it rises at -x (its local x axis turns
@@ -290,7 +296,13 @@ pub(crate) fn instance_parts(
                 Vector3::new(0.0, 0.0, -w / 2.0),
                 Vector3::new(d, t * 0.6, w / 2.0),
                 &frame,
-                |axis, side| if (axis, side) == (1, 0) { &display } else { &outside },
+                |axis, side| {
+                    if (axis, side) == (1, 0) {
+                        &display
+                    } else {
+                        &outside
+                    }
+                },
             );
         }
         Category::Camera => {
