@@ -393,6 +393,9 @@ pub(crate) fn rows(
         visible.visible_iou = true;
         let mut best4 = HypothesisConfig::default();
         best4.local_fit = 4;
+        best4.two_sided_fit = false;
+        let mut one_sided = HypothesisConfig::default();
+        one_sided.two_sided_fit = false;
         let steps = [
             (
                 first,
@@ -412,9 +415,14 @@ pub(crate) fn rows(
                 "+ feature agreement, local fit of the 4 best",
             ),
             (
+                one_sided,
+                UprightConfig::default(),
+                "+ local fit of every hypothesis",
+            ),
+            (
                 HypothesisConfig::default(),
                 UprightConfig::default(),
-                "+ local fit of every hypothesis (default)",
+                "+ two-sided local fit (default)",
             ),
         ];
         for (hypotheses, upright, what) in steps {

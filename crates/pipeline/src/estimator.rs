@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use universal6d_core::{Category, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
 use universal6d_correspond::{CorrespondError, PairConfig, correspond_pair};
 use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap, fuse};
-use universal6d_refine::{PoseRefiner, RefineTarget, icp_refine};
+use universal6d_refine::{PoseRefiner, RefineTarget, icp_refine, icp_refine_two_sided};
 use universal6d_registration::support_plane;
 use universal6d_registration::{
     Correspondence, RansacConfig, RansacUmeyama, RegistrationError, Solver,
@@ -1285,7 +1285,11 @@ impl Estimator {
             let key = |i: &usize| scored[*i].compare.map_or(f64::NEG_INFINITY, |c| c.score());
             order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
             for &i in order.iter().take(hyp.local_fit) {
-                let fitted = icp_refine(&reference.mesh, &scored[i].pose, &points, 8)?;
+                let fitted = if hyp.two_sided_fit {
+                    icp_refine_two_sided(&reference.mesh, &scored[i].pose, &points, 8)?
+                } else {
+                    icp_refine(&reference.mesh, &scored[i].pose, &points, 8)?
+                };
                 let mut h = score(&Candidate {
                     pose: fitted,
                     ..candidates[i]

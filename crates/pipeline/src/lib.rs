@@ -238,6 +238,10 @@ pub struct HypothesisConfig {
     /// rotation, so unfitted, the right rotation often loses to a wrong
     /// one that was fitted (a mug's handle, a camera's lens).
     pub local_fit: usize,
+    /// Fit hypotheses with pairs from both sides (every observed point
+    /// pulls: [`universal6d_refine::icp_refine_two_sided`]) instead of
+    /// only from the model's visible vertices.
+    pub two_sided_fit: bool,
 }
 
 impl HypothesisConfig {
@@ -258,6 +262,7 @@ impl HypothesisConfig {
         visible_iou: false,
         expand_top: false,
         local_fit: 0,
+        two_sided_fit: false,
     };
 
     /// The hypotheses and scoring of the first release: every view and 7
@@ -285,6 +290,7 @@ impl Default for HypothesisConfig {
             visible_iou: true,
             expand_top: true,
             local_fit: Self::FIT_ALL,
+            two_sided_fit: true,
             ..Self::SPINS_ONLY
         }
     }

@@ -24,6 +24,27 @@ pub fn icp_refine(
     icp_trace(mesh, coarse, target, iterations).map(|(pose, _)| pose)
 }
 
+/// [`icp_refine`] with pairs from both sides: besides each visible posed
+/// vertex's nearest target point, each target point's nearest visible posed
+/// vertex (each side trimmed at 2.5 times its own median), so that every
+/// observed point pulls, not only those near the model. The coarse stage
+/// fits its pose hypotheses with it: on held-out synthetic scenes it chose
+/// better than the one-sided fit (see the closing note of the robust-pose
+/// work). Like the one-sided fit, it is not exact on sparse samples: from
+/// the true pose on an object's own rendered depth (300 points), both lose
+/// 5-12 % of the scale in 8 rounds (`tests/two_sided.rs`).
+///
+/// # Errors
+/// As [`icp_refine`].
+pub fn icp_refine_two_sided(
+    mesh: &Mesh,
+    coarse: &Sim3,
+    target: &RefineTarget,
+    iterations: usize,
+) -> Result<Sim3, RefineError> {
+    icp_rounds(mesh, coarse, target, iterations, true).map(|(pose, _)| pose)
+}
+
 /// [`icp_refine`] with its loss: the trimmed mean nearest-point distance
 /// before each round and at the final pose.
 pub(crate) fn icp_trace(
@@ -31,6 +52,16 @@ pub(crate) fn icp_trace(
     coarse: &Sim3,
     target: &RefineTarget,
     iterations: usize,
+) -> Result<(Sim3, Vec<f64>), RefineError> {
+    icp_rounds(mesh, coarse, target, iterations, false)
+}
+
+fn icp_rounds(
+    mesh: &Mesh,
+    coarse: &Sim3,
+    target: &RefineTarget,
+    iterations: usize,
+    two_sided: bool,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
     if target.points.len() < 3 {
         return Err(RefineError::NoTarget(
@@ -42,7 +73,8 @@ pub(crate) fn icp_trace(
     let mut pose = *coarse;
     let mut losses = Vec::with_capacity(iterations + 1);
     for _ in 0..iterations {
-        let Some((src, dst, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index)? else {
+        let Some((src, dst, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index, two_sided)?
+        else {
             break;
         };
         losses.push(loss);
@@ -68,7 +100,7 @@ pub(crate) fn icp_trace(
             break;
         }
     }
-    if let Some((_, _, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index)? {
+    if let Some((_, _, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index, two_sided)? {
         losses.push(loss);
     }
     Ok((pose, losses))
@@ -84,6 +116,7 @@ fn trimmed_pairs(
     pose: &Sim3,
     target: &RefineTarget,
     index: &PointIndex,
+    two_sided: bool,
 ) -> Result<Option<(Vec<Point3<f64>>, Vec<Point3<f64>>, f64)>, RefineError> {
     let posed: Vec<Point3<f64>> = rest.iter().map(|v| pose.apply(v)).collect();
     let visible = visible_vertices(
@@ -105,16 +138,39 @@ fn trimmed_pairs(
     if pairs.len() < 3 {
         return Ok(None);
     }
-    let mut d: Vec<f64> = pairs.iter().map(|x| x.2).collect();
-    d.sort_by(f64::total_cmp);
-    let cut = 2.5 * d[d.len() / 2].max(1e-6);
-    let kept: Vec<&(Point3<f64>, Point3<f64>, f64)> = pairs.iter().filter(|x| x.2 <= cut).collect();
+    let mut kept = trimmed(&pairs);
+    let back: Vec<(Point3<f64>, Point3<f64>, f64)>;
+    if two_sided {
+        let seen: Vec<usize> = (0..rest.len()).filter(|&i| visible[i]).collect();
+        let seen_posed: Vec<Point3<f64>> = seen.iter().map(|&i| posed[i]).collect();
+        let vindex = PointIndex::new(&seen_posed);
+        back = target
+            .points
+            .iter()
+            .filter_map(|t| {
+                let &k = vindex.nearest(t, 1).first()?;
+                Some((rest[seen[k]], *t, (seen_posed[k] - t).norm()))
+            })
+            .collect();
+        kept.extend(trimmed(&back));
+    }
     if kept.len() < 3 {
         return Ok(None);
     }
     let loss = kept.iter().map(|x| x.2).sum::<f64>() / kept.len() as f64;
     let (src, dst) = kept.iter().map(|x| (x.0, x.1)).unzip();
     Ok(Some((src, dst, loss)))
+}
+
+/// The pairs within 2.5 times the median distance.
+fn trimmed(pairs: &[(Point3<f64>, Point3<f64>, f64)]) -> Vec<&(Point3<f64>, Point3<f64>, f64)> {
+    if pairs.is_empty() {
+        return Vec::new();
+    }
+    let mut d: Vec<f64> = pairs.iter().map(|x| x.2).collect();
+    d.sort_by(f64::total_cmp);
+    let cut = 2.5 * d[d.len() / 2].max(1e-6);
+    pairs.iter().filter(|x| x.2 <= cut).collect()
 }
 
 /// Points spread over a mesh's surface (in its own frame) with their

@@ -32,7 +32,9 @@
 //! the rotation is updated on the manifold (`R ← exp(δ) R`, Adam on the
 //! tangent gradient). [`Refiner::track`] is the tracking mode of the paper's
 //! "Limitations": refinement only, warm-started from the previous pose.
-//! [`icp_refine`] is the classical baseline the full refinement must beat.
+//! [`icp_refine`] is the classical baseline the full refinement must beat;
+//! [`icp_refine_two_sided`] (not in the paper) adds the pairs from the
+//! target's side and is how the coarse stage fits its pose hypotheses.
 //! [`icp_point_to_plane`] (not in the paper) is the tracker's fit: rigid,
 //! each depth point against the plane of the nearest visible
 //! [`SurfaceSamples`] point facing the same way,
@@ -49,7 +51,7 @@ mod mesh_reg;
 mod pose_refiner;
 mod problem;
 
-pub use icp::{SurfaceSamples, Visibility, icp_point_to_plane, icp_refine};
+pub use icp::{SurfaceSamples, Visibility, icp_point_to_plane, icp_refine, icp_refine_two_sided};
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;
 pub use pose_refiner::{PoseRefiner, ScaledIcp};
