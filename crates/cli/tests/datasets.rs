@@ -129,7 +129,17 @@ fn shards_merged_equal_one_run_and_gaps_are_reported() {
         .into_iter()
         .filter(|(k, _)| !k.ends_with("gt.json") && !k.ends_with("run.json"))
         .collect();
-    assert_eq!(objects.len(), 10, "5 objects x 2 perturbations");
+    // Every object of the two scenes, once per perturbation.
+    let per_scene: usize = (5..7)
+        .map(|seed| {
+            universal6d_synth::generate(seed, &universal6d_synth::SceneConfig::default())
+                .unwrap()
+                .objects
+                .len()
+        })
+        .sum();
+    assert_eq!(per_scene, 7, "scenes 5 and 6");
+    assert_eq!(objects.len(), 2 * per_scene, "objects x 2 perturbations");
     assert_eq!(parts, objects);
 
     let single = merge(&[&one]);
@@ -138,7 +148,10 @@ fn shards_merged_equal_one_run_and_gaps_are_reported() {
     assert!(merged.status.success(), "{}", text(&merged.stderr));
     assert_eq!(tables(&merged), tables(&single));
     let t = tables(&single);
-    assert!(t.contains("| trivial baseline | 5 |"), "{t}");
+    assert!(
+        t.contains(&format!("| trivial baseline | {per_scene} |")),
+        "{t}"
+    );
     assert!(t.contains("per perturbation"), "{t}");
     assert!(text(&merged.stdout).contains("shards 0/3, 1/3, 2/3"));
 

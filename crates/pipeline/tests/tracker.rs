@@ -108,7 +108,11 @@ fn a_lost_object_is_estimated_again_and_the_first_frame_needs_a_mask() {
     let est = Arc::new(Estimator::new(counting.clone()));
     let seq = sequence(3, 12);
     let f0 = seq.frame(0).unwrap();
-    let o = &f0.objects[0];
+    // A well-visible object (at least 5000 mask pixels): the restart must
+    // find it again with the classical descriptor. (The first object, a
+    // 2000-pixel mug since the laptop fix changed the layouts, is
+    // re-estimated, but that estimate is not adopted.)
+    let o = f0.objects.iter().find(|o| o.mask.count() >= 5000).unwrap();
     let mut t = Tracker::new(est.clone(), own_reference(&est, o));
     assert!(matches!(
         t.track(&f0.frame, None),
