@@ -21,7 +21,7 @@ pub fn icp_refine(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<Sim3, RefineError> {
-    icp_trace(mesh, coarse, target, iterations).map(|(pose, _)| pose)
+    icp_rounds(mesh, coarse, target, iterations, false, false).map(|(pose, _)| pose)
 }
 
 /// [`icp_refine`] with pairs from both sides: besides each visible posed
@@ -42,7 +42,7 @@ pub fn icp_refine_two_sided(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<Sim3, RefineError> {
-    icp_rounds(mesh, coarse, target, iterations, true).map(|(pose, _)| pose)
+    icp_rounds(mesh, coarse, target, iterations, true, false).map(|(pose, _)| pose)
 }
 
 /// [`icp_refine`] with its loss: the trimmed mean nearest-point distance
@@ -53,15 +53,19 @@ pub(crate) fn icp_trace(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
-    icp_rounds(mesh, coarse, target, iterations, false)
+    icp_rounds(mesh, coarse, target, iterations, false, true)
 }
 
+/// The ICP rounds; with `final_loss`, the loss at the final pose is
+/// appended (one more visibility pass and pairing, which callers that keep
+/// only the pose do not pay).
 fn icp_rounds(
     mesh: &Mesh,
     coarse: &Sim3,
     target: &RefineTarget,
     iterations: usize,
     two_sided: bool,
+    final_loss: bool,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
     if target.points.len() < 3 {
         return Err(RefineError::NoTarget(
@@ -100,7 +104,9 @@ fn icp_rounds(
             break;
         }
     }
-    if let Some((_, _, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index, two_sided)? {
+    if final_loss
+        && let Some((_, _, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index, two_sided)?
+    {
         losses.push(loss);
     }
     Ok((pose, losses))

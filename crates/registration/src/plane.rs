@@ -80,9 +80,9 @@ impl Estimator for PlaneEstimator {
 
 /// Fits a plane to `points` with RANSAC ([`crate::Msac`] scoring, the
 /// truncated quadratic) and a final PCA refit on the inliers. (Inlier
-/// counting, used before, kept whichever 3-point
-/// sample first covered a noisy table ring, several degrees off: the least
-/// squares refit counts no more inliers, so it never won.)
+/// counting, used before, kept whichever 3-point sample first covered a
+/// noisy table ring, several degrees off: the least-squares refit counts
+/// no more inliers, so it never won.)
 ///
 /// # Errors
 /// An invalid configuration. Too few points give a result without a model.
