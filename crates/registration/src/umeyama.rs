@@ -1,4 +1,4 @@
-use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Point3, Rotation3, Unit, Vector3};
 use universal6d_core::Sim3;
 
 use crate::{Degeneracy, RegistrationError, Result};
@@ -227,6 +227,83 @@ impl Umeyama {
     }
 }
 
+impl Umeyama {
+    /// Fits `dst ≈ s R_a(θ) B src + t` over the angle `θ` of a turn about
+    /// the unit `axis` (in `dst`'s frame), for a fixed `base` rotation `B`,
+    /// minimising the same weighted squared error as [`Umeyama::fit`] (not in
+    /// the paper). With `B y = axis`, every result keeps the source's `y` on
+    /// the axis: an object stood upright on a plane stays upright, and only
+    /// its azimuth, position and size are fitted.
+    ///
+    /// With `a_i = B src_i` and `d_i = dst_i`, both centred, and
+    /// `C = Σ w d aᵀ / Σ w`, the objective `Σ w dᵀ R_a(θ) a` is
+    /// `aᵀC a + cos θ (tr C − aᵀC a) + sin θ Σ [a]× ∘ C`, so
+    /// `θ = atan2(Σ [a]× ∘ C, tr C − aᵀC a)`, and `s` is its maximum over
+    /// the source variance, as in the unconstrained fit.
+    ///
+    /// ```
+    /// use nalgebra::{Point3, Rotation3, Unit, Vector3};
+    /// use universal6d_registration::Umeyama;
+    ///
+    /// let axis = Unit::new_normalize(Vector3::new(0.1, -1.0, 0.2));
+    /// let base = Rotation3::rotation_between(&Vector3::y(), &axis).unwrap();
+    /// let truth = Rotation3::from_axis_angle(&axis, 0.7) * base;
+    /// let src: Vec<Point3<f64>> = (0..8)
+    ///     .map(|i| Point3::new(f64::from(i % 2), f64::from(i / 2 % 2), f64::from(i / 4)))
+    ///     .collect();
+    /// let dst: Vec<Point3<f64>> =
+    ///     src.iter().map(|p| truth * (p * 0.5) + Vector3::new(0.0, 0.1, 1.0)).collect();
+    /// let fit = Umeyama::similarity().fit_about_axis(&src, &dst, None, &base, &axis)?;
+    /// assert!((fit.scale - 0.5).abs() < 1e-12);
+    /// assert!((fit.rotation.matrix() - truth.matrix()).norm() < 1e-12);
+    /// # Ok::<(), universal6d_registration::RegistrationError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`Umeyama::fit`]; [`RegistrationError::Degenerate`] also when every
+    /// centred point lies on the axis (the angle is undetermined).
+    pub fn fit_about_axis(
+        &self,
+        src: &[Point3<f64>],
+        dst: &[Point3<f64>],
+        weights: Option<&[f64]>,
+        base: &Rotation3<f64>,
+        axis: &Unit<Vector3<f64>>,
+    ) -> Result<Sim3> {
+        check_lengths(src, dst, weights)?;
+        let m = moments(src.len(), |i| {
+            (base * src[i], dst[i], weights.map_or(1.0, |w| w[i]))
+        })?;
+        m.check_spread()?;
+        let n = axis.into_inner();
+        let c = &m.cov;
+        let along = n.dot(&(c * n));
+        let cos_part = c.trace() - along;
+        let sin_part = n.cross_matrix().component_mul(c).sum();
+        let planar = cos_part.hypot(sin_part);
+        if planar.is_nan() || planar <= DEGENERATE_RTOL * (m.var_src * m.var_dst).sqrt() {
+            return Err(RegistrationError::Degenerate(Degeneracy::CollinearPoints));
+        }
+        let turn = Rotation3::from_axis_angle(axis, sin_part.atan2(cos_part));
+        let scale = if self.with_scale {
+            (along + planar) / m.var_src
+        } else {
+            1.0
+        };
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(RegistrationError::Degenerate(Degeneracy::CoincidentPoints));
+        }
+        let rotation = turn * base;
+        // `m.mu_src` is the centroid of the rotated sources `B src`.
+        let translation = m.mu_dst - turn * m.mu_src * scale;
+        Ok(Sim3 {
+            rotation,
+            translation,
+            scale,
+        })
+    }
+}
+
 /// Weighted least-squares similarity `dst ≈ s R src + t` (Umeyama 1991);
 /// `weights = None` weighs all correspondences equally.
 ///
@@ -333,6 +410,78 @@ mod tests {
             prop_assert!((fast.translation - svd.translation).norm() < 1e-8);
             prop_assert!((fast.rotation.matrix().determinant() - 1.0).abs() < 1e-12);
         }
+    }
+
+    proptest! {
+        #[test]
+        fn axis_fit_recovers_a_turn_about_the_axis(
+            pts in prop::collection::vec(arb_p(), 4..20),
+            axis in prop::array::uniform3(-1.0..1.0f64),
+            tilt in prop::array::uniform3(-3.0..3.0f64),
+            angle in -3.1..3.1f64,
+            scale in 0.1..3.0f64,
+            t in prop::array::uniform3(-2.0..2.0f64),
+        ) {
+            let axis = Vector3::from(axis);
+            prop_assume!(axis.norm() > 0.1);
+            let axis = Unit::new_normalize(axis);
+            // Points that are not all on one line through the axis.
+            let mu = pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64;
+            let base = Rotation3::new(Vector3::from(tilt));
+            let off = pts.iter().map(|p| (base * (p.coords - mu)).cross(&axis).norm()).fold(0.0, f64::max);
+            prop_assume!(off > 0.05);
+            let truth = Rotation3::from_axis_angle(&axis, angle) * base;
+            let t = Vector3::from(t);
+            let dst: Vec<Point3<f64>> = pts.iter().map(|p| truth * (p * scale) + t).collect();
+            let fit = Umeyama::similarity().fit_about_axis(&pts, &dst, None, &base, &axis).unwrap();
+            let gap = (fit.rotation.matrix() - truth.matrix()).norm();
+            prop_assert!(gap < 1e-7, "{gap}");
+            prop_assert!((fit.scale - scale).abs() < 1e-7 * scale);
+            prop_assert!((fit.translation - t).norm() < 1e-6);
+            // Only turned about the axis: B's image of any direction keeps
+            // its component along the axis.
+            let v = base * Vector3::y();
+            prop_assert!(((fit.rotation * Vector3::y()).dot(&axis) - v.dot(&axis)).abs() < 1e-9);
+        }
+
+        #[test]
+        fn axis_fit_is_optimal_among_turns_about_the_axis(
+            src in prop::collection::vec(arb_p(), 4..12),
+            dst in prop::collection::vec(arb_p(), 12),
+            axis in prop::array::uniform3(-1.0..1.0f64),
+            delta in prop_oneof![-0.3..-0.01f64, 0.01..0.3f64],
+        ) {
+            let axis = Vector3::from(axis);
+            prop_assume!(axis.norm() > 0.1);
+            let axis = Unit::new_normalize(axis);
+            let dst = &dst[..src.len()];
+            let base = Rotation3::identity();
+            let Ok(fit) = Umeyama::similarity().fit_about_axis(&src, dst, None, &base, &axis) else {
+                return Ok(());
+            };
+            let cost = |p: &Sim3| -> f64 {
+                src.iter().zip(dst).map(|(s, d)| (p.apply(s) - d).norm_squared()).sum()
+            };
+            // Turning further about the axis (refitting the translation
+            // for that rotation and scale) never lowers the error.
+            let turned = Rotation3::from_axis_angle(&axis, delta) * fit.rotation;
+            let mu_s = src.iter().map(|p| p.coords).sum::<Vector3<f64>>() / src.len() as f64;
+            let mu_d = dst.iter().map(|p| p.coords).sum::<Vector3<f64>>() / dst.len() as f64;
+            let other = Sim3 { rotation: turned, translation: mu_d - turned * mu_s * fit.scale, scale: fit.scale };
+            prop_assert!(cost(&fit) <= cost(&other) + 1e-9, "{} > {}", cost(&fit), cost(&other));
+        }
+    }
+
+    #[test]
+    fn axis_fit_rejects_points_on_the_axis() {
+        let axis = Unit::new_normalize(Vector3::y());
+        let src: Vec<Point3<f64>> = (0..4)
+            .map(|i| Point3::new(0.0, f64::from(i), 0.0))
+            .collect();
+        let dst = src.clone();
+        let r =
+            Umeyama::similarity().fit_about_axis(&src, &dst, None, &Rotation3::identity(), &axis);
+        assert!(matches!(r, Err(RegistrationError::Degenerate(_))), "{r:?}");
     }
 
     #[test]
