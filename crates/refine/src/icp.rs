@@ -1,12 +1,51 @@
 //! The classical baseline: scaled ICP of the reference against the
 //! target's depth points, started from the coarse pose.
 
-use nalgebra::Point3;
+use nalgebra::{Point3, Unit, Vector3};
 use universal6d_core::{Mesh, Sim3};
 use universal6d_features3d::PointIndex;
-use universal6d_registration::{Umeyama, umeyama};
+use universal6d_registration::Umeyama;
 
 use crate::{RefineError, RefineTarget, visible_vertices};
+
+/// How a scaled ICP runs ([`icp_fit`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct IcpConfig {
+    /// Rounds at most (it stops early when the pose stops moving).
+    pub iterations: usize,
+    /// Pairs from both sides: besides each visible posed vertex's nearest
+    /// target point, each target point's nearest visible posed vertex.
+    pub two_sided: bool,
+    /// `Some(tolerance)`: a visible posed vertex that lands in the crop
+    /// outside the target mask, where the observed depth
+    /// ([`RefineTarget::depth`]) lies in front of it or at its depth within
+    /// `tolerance` metres, may be hidden (an occluder, a truncated mask)
+    /// and takes no part in the pairs; one whose observed surface lies
+    /// behind it contradicts the depth and is still pulled in. Re-decided
+    /// every round at the current pose. `None`: every visible vertex pairs
+    /// (the classical baseline). Needs the target's depth; without it,
+    /// nothing is left out.
+    pub hidden_tolerance_m: Option<f64>,
+    /// `Some(axis)` (camera frame, unit): each refit only turns the pose
+    /// about this axis ([`Umeyama::fit_about_axis`]), so a pose whose up
+    /// (`y`) axis lies on it, such as a hypothesis stood upright on the
+    /// supporting plane, stays upright and only its azimuth, position and
+    /// size are fitted. `None`: free rotation.
+    pub fixed_axis: Option<Unit<Vector3<f64>>>,
+}
+
+impl Default for IcpConfig {
+    /// 20 one-sided rounds, every visible vertex paired: [`icp_refine`].
+    fn default() -> Self {
+        Self {
+            iterations: 20,
+            two_sided: false,
+            hidden_tolerance_m: None,
+            fixed_axis: None,
+        }
+    }
+}
 
 /// Scaled ICP: each iteration matches the visible (z-buffer) posed vertices to
 /// their nearest target points, drops pairs farther than 2.5 times the
@@ -21,18 +60,23 @@ pub fn icp_refine(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<Sim3, RefineError> {
-    icp_rounds(mesh, coarse, target, iterations, false, false).map(|(pose, _)| pose)
+    let cfg = IcpConfig {
+        iterations,
+        ..IcpConfig::default()
+    };
+    icp_rounds(mesh, coarse, target, &cfg, false).map(|(pose, _)| pose)
 }
 
 /// [`icp_refine`] with pairs from both sides: besides each visible posed
 /// vertex's nearest target point, each target point's nearest visible posed
 /// vertex (each side trimmed at 2.5 times its own median), so that every
 /// observed point pulls, not only those near the model. The coarse stage
-/// fits its pose hypotheses with it: on held-out synthetic scenes it chose
-/// better than the one-sided fit (see the closing note of the robust-pose
-/// work). Like the one-sided fit, it is not exact on sparse samples: from
-/// the true pose on an object's own rendered depth (300 points), both lose
-/// 5-12 % of the scale in 8 rounds (`tests/two_sided.rs`).
+/// fits its pose hypotheses with it (through [`icp_fit`], leaving out the
+/// vertices the depth says may be hidden): on held-out synthetic scenes it
+/// chose better than the one-sided fit (see the closing note of the
+/// robust-pose work). Like the one-sided fit, it is not exact on sparse
+/// samples: from the true pose on an object's own rendered depth (300
+/// points), both lose 5-12 % of the scale in 8 rounds (`tests/two_sided.rs`).
 ///
 /// # Errors
 /// As [`icp_refine`].
@@ -42,7 +86,49 @@ pub fn icp_refine_two_sided(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<Sim3, RefineError> {
-    icp_rounds(mesh, coarse, target, iterations, true, false).map(|(pose, _)| pose)
+    let cfg = IcpConfig {
+        iterations,
+        two_sided: true,
+        ..IcpConfig::default()
+    };
+    icp_fit(mesh, coarse, target, &cfg)
+}
+
+/// Scaled ICP as `cfg` says: [`icp_refine`] and [`icp_refine_two_sided`]
+/// are its two classical settings; [`IcpConfig::hidden_tolerance_m`] adds
+/// the occlusion rule.
+///
+/// ```
+/// use nalgebra::{Rotation3, Vector3};
+/// use universal6d_core::{Category, Intrinsics, RgbdFrame, Sim3};
+/// use universal6d_refine::{IcpConfig, RefineTarget, icp_fit};
+/// use universal6d_render::{CpuRasterizer, Renderer};
+///
+/// let mesh = universal6d_synth::reference_instance(&Category::Mug, 0)?;
+/// let k = Intrinsics::real275();
+/// let gt = Sim3::new(Rotation3::identity(), Vector3::new(0.0, 0.0, 0.6), 0.2)?;
+/// let r = CpuRasterizer::default().render(&mesh, &gt, &k)?;
+/// let frame = RgbdFrame::new(r.color, r.depth, k)?;
+/// let target = RefineTarget::from_frame(&frame, &r.mask, 64, 300)?;
+/// let mut cfg = IcpConfig::default();
+/// cfg.iterations = 8;
+/// cfg.two_sided = true;
+/// cfg.hidden_tolerance_m = Some(0.02);
+/// let start = Sim3 { translation: gt.translation + Vector3::new(0.005, 0.0, 0.0), ..gt };
+/// let fit = icp_fit(&mesh, &start, &target, &cfg)?;
+/// assert!((fit.translation - gt.translation).norm() < 0.01);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+///
+/// # Errors
+/// As [`icp_refine`].
+pub fn icp_fit(
+    mesh: &Mesh,
+    coarse: &Sim3,
+    target: &RefineTarget,
+    cfg: &IcpConfig,
+) -> Result<Sim3, RefineError> {
+    icp_rounds(mesh, coarse, target, cfg, false).map(|(pose, _)| pose)
 }
 
 /// [`icp_refine`] with its loss: the trimmed mean nearest-point distance
@@ -53,7 +139,11 @@ pub(crate) fn icp_trace(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
-    icp_rounds(mesh, coarse, target, iterations, false, true)
+    let cfg = IcpConfig {
+        iterations,
+        ..IcpConfig::default()
+    };
+    icp_rounds(mesh, coarse, target, &cfg, true)
 }
 
 /// The ICP rounds; with `final_loss`, the loss at the final pose is
@@ -63,8 +153,7 @@ fn icp_rounds(
     mesh: &Mesh,
     coarse: &Sim3,
     target: &RefineTarget,
-    iterations: usize,
-    two_sided: bool,
+    cfg: &IcpConfig,
     final_loss: bool,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
     if target.points.len() < 3 {
@@ -75,24 +164,27 @@ fn icp_rounds(
     let index = PointIndex::new(&target.points);
     let rest: Vec<Point3<f64>> = mesh.positions.iter().map(|p| p.cast()).collect();
     let mut pose = *coarse;
-    let mut losses = Vec::with_capacity(iterations + 1);
-    for _ in 0..iterations {
-        let Some((src, dst, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index, two_sided)?
-        else {
+    let mut losses = Vec::with_capacity(cfg.iterations + 1);
+    for _ in 0..cfg.iterations {
+        let Some((src, dst, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index, cfg)? else {
             break;
         };
         losses.push(loss);
         // A degenerate refit (coincident pairs) ends the iterations at the
         // last good pose rather than failing the baseline.
         // A known metric size: the rigid fit of the posed-scale points.
+        let fit = |u: Umeyama, src: &[Point3<f64>]| match &cfg.fixed_axis {
+            Some(axis) => u.fit_about_axis(src, &dst, None, &pose.rotation, axis),
+            None => u.fit(src, &dst, None),
+        };
         let next = if target.known_scale {
             let scaled: Vec<Point3<f64>> = src.iter().map(|p| p * pose.scale).collect();
-            Umeyama::rigid().fit(&scaled, &dst, None).map(|r| Sim3 {
+            fit(Umeyama::rigid(), &scaled).map(|r| Sim3 {
                 scale: pose.scale,
                 ..r
             })
         } else {
-            umeyama(&src, &dst, None)
+            fit(Umeyama::similarity(), &src)
         };
         let Ok(next) = next else {
             break;
@@ -105,11 +197,30 @@ fn icp_rounds(
         }
     }
     if final_loss
-        && let Some((_, _, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index, two_sided)?
+        && let Some((_, _, loss)) = trimmed_pairs(mesh, &rest, &pose, target, &index, cfg)?
     {
         losses.push(loss);
     }
     Ok((pose, losses))
+}
+
+/// Whether the posed point `p` lands in the crop outside the target mask
+/// where the observed depth is in front of it or at its depth (within
+/// `tolerance`): it may be hidden there.
+fn maybe_hidden(target: &RefineTarget, p: &Point3<f64>, tolerance: f64) -> bool {
+    let k = &target.intrinsics;
+    let Some((x, y)) = k.project(p) else {
+        return false;
+    };
+    if !k.contains(x, y) {
+        return false;
+    }
+    let i = y as usize * k.width as usize + x as usize;
+    let outside = !target.mask.get(i).copied().unwrap_or(true);
+    outside
+        && target.depth.get(i).is_some_and(|&o| {
+            universal6d_core::DepthImage::is_valid_depth(o) && f64::from(o) <= p.z + tolerance
+        })
 }
 
 /// The pairs of one ICP round at `pose`: visible posed vertices and their
@@ -122,15 +233,22 @@ fn trimmed_pairs(
     pose: &Sim3,
     target: &RefineTarget,
     index: &PointIndex,
-    two_sided: bool,
+    cfg: &IcpConfig,
 ) -> Result<Option<(Vec<Point3<f64>>, Vec<Point3<f64>>, f64)>, RefineError> {
     let posed: Vec<Point3<f64>> = rest.iter().map(|v| pose.apply(v)).collect();
-    let visible = visible_vertices(
+    let mut visible = visible_vertices(
         &posed,
         &mesh.triangles,
         &target.intrinsics,
         0.02 * pose.scale,
     )?;
+    if let Some(tolerance) = cfg.hidden_tolerance_m {
+        for (v, p) in visible.iter_mut().zip(&posed) {
+            if *v && maybe_hidden(target, p, tolerance) {
+                *v = false;
+            }
+        }
+    }
     let mut pairs: Vec<(Point3<f64>, Point3<f64>, f64)> = Vec::new();
     for ((v, p), vis) in rest.iter().zip(&posed).zip(&visible) {
         let p = *p;
@@ -146,7 +264,7 @@ fn trimmed_pairs(
     }
     let mut kept = trimmed(&pairs);
     let back: Vec<(Point3<f64>, Point3<f64>, f64)>;
-    if two_sided {
+    if cfg.two_sided {
         let seen: Vec<usize> = (0..rest.len()).filter(|&i| visible[i]).collect();
         let seen_posed: Vec<Point3<f64>> = seen.iter().map(|&i| posed[i]).collect();
         let vindex = PointIndex::new(&seen_posed);

@@ -34,7 +34,9 @@
 //! "Limitations": refinement only, warm-started from the previous pose.
 //! [`icp_refine`] is the classical baseline the full refinement must beat;
 //! [`icp_refine_two_sided`] (not in the paper) adds the pairs from the
-//! target's side and is how the coarse stage fits its pose hypotheses.
+//! target's side and is how the coarse stage fits its pose hypotheses
+//! ([`icp_fit`], which also leaves out vertices the depth says may be
+//! hidden: [`IcpConfig::hidden_tolerance_m`]).
 //! [`icp_point_to_plane`] (not in the paper) is the tracker's fit: rigid,
 //! each depth point against the plane of the nearest visible
 //! [`SurfaceSamples`] point facing the same way,
@@ -51,7 +53,10 @@ mod mesh_reg;
 mod pose_refiner;
 mod problem;
 
-pub use icp::{SurfaceSamples, Visibility, icp_point_to_plane, icp_refine, icp_refine_two_sided};
+pub use icp::{
+    IcpConfig, SurfaceSamples, Visibility, icp_fit, icp_point_to_plane, icp_refine,
+    icp_refine_two_sided,
+};
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;
 pub use pose_refiner::{PoseRefiner, ScaledIcp};

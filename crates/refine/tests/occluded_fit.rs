@@ -1,0 +1,85 @@
+//! The occlusion rule of the hypothesis fit (`IcpConfig::hidden_tolerance_m`):
+//! with the mask cut on one side while the depth still shows the whole
+//! object (a truncated mask, as `eval`'s `occlude=` perturbation makes), the
+//! posed vertices on the cut part find no target points near them. Paired
+//! anyway, they pull the fit towards the visible part; left out, the fit
+//! stays where the visible part says.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use nalgebra::{Rotation3, Vector3};
+use universal6d_core::{Category, Intrinsics, Mask, RgbdFrame, Sim3};
+use universal6d_refine::{IcpConfig, RefineTarget, icp_fit};
+use universal6d_render::{CpuRasterizer, Renderer};
+use universal6d_synth::reference_instance;
+
+/// The mask without the left `fraction` of its column span.
+fn cut_left(m: &Mask, fraction: f64) -> Mask {
+    let (u0, _, u1, _) = m.bounding_box().unwrap();
+    let cut = u0 + (f64::from(u1 - u0) * fraction).round() as u32;
+    Mask::from_fn(m.width(), m.height(), |u, v| {
+        u >= cut && m.get(u, v).copied().unwrap_or(false)
+    })
+}
+
+#[test]
+fn leaving_out_maybe_hidden_vertices_keeps_a_truncated_fit_in_place() {
+    let k = Intrinsics::real275();
+    let mut worst_on = 0.0f64;
+    let mut best_off = f64::INFINITY;
+    for (i, category) in [Category::Camera, Category::Mug, Category::Laptop]
+        .into_iter()
+        .enumerate()
+    {
+        let mesh = reference_instance(&category, 3).unwrap();
+        let gt = Sim3::new(
+            Rotation3::from_euler_angles(2.2 + 0.3 * i as f64, 0.4, 0.1 * i as f64),
+            Vector3::new(0.03, -0.02, 0.7),
+            0.25,
+        )
+        .unwrap();
+        let r = CpuRasterizer::default().render(&mesh, &gt, &k).unwrap();
+        let frame = RgbdFrame::new(r.color, r.depth, k).unwrap();
+        let mask = cut_left(&r.mask, 0.35);
+        let target = RefineTarget::from_frame(&frame, &mask, 64, 300).unwrap();
+        let mut cfg = IcpConfig::default();
+        cfg.iterations = 8;
+        cfg.two_sided = true;
+        let off = icp_fit(&mesh, &gt, &target, &cfg).unwrap();
+        cfg.hidden_tolerance_m = Some(0.02);
+        let on = icp_fit(&mesh, &gt, &target, &cfg).unwrap();
+        let cm = |p: &Sim3| (p.translation - gt.translation).norm() * 100.0;
+        eprintln!(
+            "{category}: hidden left out {:.2} cm, scale {:.3}; paired {:.2} cm, scale {:.3}",
+            cm(&on),
+            on.scale / gt.scale,
+            cm(&off),
+            off.scale / gt.scale
+        );
+        worst_on = worst_on.max(cm(&on));
+        best_off = best_off.min(cm(&off));
+        assert!(
+            cm(&on) < cm(&off),
+            "{category}: {} >= {}",
+            cm(&on),
+            cm(&off)
+        );
+        assert!(
+            on.scale / gt.scale > off.scale / gt.scale,
+            "{category}: the rule should shrink the fit less"
+        );
+        // Measured when written: camera 0.33 cm / 0.962, mug 0.28 cm /
+        // 0.957 with the rule (0.56 cm / 0.93 and 0.56 cm / 0.92 paired).
+        // The laptop, a few cuboids with few vertices, fits poorly either
+        // way (1.4 cm / 0.77 against 1.9 cm / 0.76).
+        if category != Category::Laptop {
+            assert!(cm(&on) < 0.45, "{category}: {} cm", cm(&on));
+            assert!(
+                on.scale / gt.scale > 0.945,
+                "{category}: {}",
+                on.scale / gt.scale
+            );
+        }
+    }
+    eprintln!("worst with the rule {worst_on:.2} cm, best without {best_off:.2} cm");
+}
