@@ -344,7 +344,9 @@ pub struct TableArgs {
     /// Coarse rows that add the robust-pose changes one at a time to the
     /// first release (upright roll, flip and upright hypotheses,
     /// occlusion-aware IoU, feature agreement with a local fit of the 4
-    /// best, a local fit of every hypothesis, a two-sided local fit).
+    /// best, a local fit of every hypothesis, a two-sided local fit, a
+    /// local fit that leaves out the vertices the depth says may be hidden,
+    /// the upright hypotheses fitted turning only about the plane's normal).
     #[arg(long)]
     pub robust_ablation: bool,
     /// Write `gt.json` and one `<id>.json` per object (estimates of the main row) into this folder.

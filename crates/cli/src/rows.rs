@@ -394,8 +394,17 @@ pub(crate) fn rows(
         let mut best4 = HypothesisConfig::default();
         best4.local_fit = 4;
         best4.two_sided_fit = false;
+        best4.visible_fit = false;
+        best4.upright_fit = false;
         let mut one_sided = HypothesisConfig::default();
         one_sided.two_sided_fit = false;
+        one_sided.visible_fit = false;
+        one_sided.upright_fit = false;
+        let mut two_sided = HypothesisConfig::default();
+        two_sided.visible_fit = false;
+        two_sided.upright_fit = false;
+        let mut upright_fit = HypothesisConfig::default();
+        upright_fit.upright_fit = true;
         let steps = [
             (
                 first,
@@ -419,10 +428,16 @@ pub(crate) fn rows(
                 UprightConfig::default(),
                 "+ local fit of every hypothesis",
             ),
+            (two_sided, UprightConfig::default(), "+ two-sided local fit"),
             (
                 HypothesisConfig::default(),
                 UprightConfig::default(),
-                "+ two-sided local fit (default)",
+                "+ occlusion-aware local fit (default)",
+            ),
+            (
+                upright_fit,
+                UprightConfig::default(),
+                "+ upright hypotheses fitted about the plane's normal (off by default)",
             ),
         ];
         for (hypotheses, upright, what) in steps {

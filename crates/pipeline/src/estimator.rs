@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use universal6d_core::{Category, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
 use universal6d_correspond::{CorrespondError, PairConfig, correspond_pair};
 use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap, fuse};
-use universal6d_refine::{PoseRefiner, RefineTarget, icp_refine, icp_refine_two_sided};
+use universal6d_refine::{IcpConfig, PoseRefiner, RefineTarget, icp_fit};
 use universal6d_registration::support_plane;
 use universal6d_registration::{
     Correspondence, RansacConfig, RansacUmeyama, RegistrationError, Solver,
@@ -1284,12 +1284,16 @@ impl Estimator {
             let mut order: Vec<usize> = (0..scored.len()).collect();
             let key = |i: &usize| scored[*i].compare.map_or(f64::NEG_INFINITY, |c| c.score());
             order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
+            let mut icp = IcpConfig::default();
+            icp.iterations = 8;
+            icp.two_sided = hyp.two_sided_fit;
+            icp.hidden_tolerance_m = hyp.visible_fit.then_some(hyp.depth_tolerance_m);
             for &i in order.iter().take(hyp.local_fit) {
-                let fitted = if hyp.two_sided_fit {
-                    icp_refine_two_sided(&reference.mesh, &scored[i].pose, &points, 8)?
-                } else {
-                    icp_refine(&reference.mesh, &scored[i].pose, &points, 8)?
-                };
+                let stood = matches!(candidates[i].source, HypothesisSource::Upright { .. });
+                icp.fixed_axis = up
+                    .filter(|_| hyp.upright_fit && stood)
+                    .and_then(|n| Unit::try_new(n, 1e-9));
+                let fitted = icp_fit(&reference.mesh, &scored[i].pose, &points, &icp)?;
                 let mut h = score(&Candidate {
                     pose: fitted,
                     ..candidates[i]

@@ -242,6 +242,28 @@ pub struct HypothesisConfig {
     /// pulls: [`universal6d_refine::icp_refine_two_sided`]) instead of
     /// only from the model's visible vertices.
     pub two_sided_fit: bool,
+    /// In those fits, leave out the posed vertices that land outside the
+    /// mask where the observed depth says they may be hidden (in front of
+    /// them or at their depth, within `depth_tolerance_m`: an occluder or a
+    /// truncated mask), as the occlusion-aware IoU does for pixels
+    /// ([`universal6d_refine::IcpConfig::hidden_tolerance_m`]). Without it,
+    /// those vertices pull the fit towards the visible part and shrink it.
+    pub visible_fit: bool,
+    /// Fit the hypotheses stood upright on the supporting plane turning
+    /// only about the plane's normal
+    /// ([`universal6d_refine::IcpConfig::fixed_axis`]): they stay upright,
+    /// and only their azimuth, position and size move. A free fit on a
+    /// partial view (an object cut by the border or by its mask) can tilt
+    /// them far from upright. The other hypotheses are fitted freely, so a
+    /// tilted object still has poses that can win. Off by default: on
+    /// held-out synthetic scenes (30 % of the objects tilted by 10-40°) it
+    /// made the coarse stage more precise (5°5cm +8 points), but upright
+    /// poses then beat the right tilted ones on the upright prior, and
+    /// after the refinement the method lost 5°5cm as shot (-7.7 points) for
+    /// a gain under occlusion (+3.5 on 10°5cm); see the closing note of the
+    /// robust-pose work. For objects known to stand on the plane, turn it
+    /// on.
+    pub upright_fit: bool,
 }
 
 impl HypothesisConfig {
@@ -263,6 +285,8 @@ impl HypothesisConfig {
         expand_top: false,
         local_fit: 0,
         two_sided_fit: false,
+        visible_fit: false,
+        upright_fit: false,
     };
 
     /// The hypotheses and scoring of the first release: every view and 7
@@ -291,6 +315,8 @@ impl Default for HypothesisConfig {
             expand_top: true,
             local_fit: Self::FIT_ALL,
             two_sided_fit: true,
+            visible_fit: true,
+            upright_fit: false,
             ..Self::SPINS_ONLY
         }
     }
