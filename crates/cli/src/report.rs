@@ -359,9 +359,10 @@ pub(crate) fn per_object_lines(main: &Row, p: usize) -> String {
             .handle_rot_deg
             .map_or(String::new(), |h| format!("  handle-aware {h:.1} deg"));
         s += &format!(
-            "  {id:<24} {:<7} rotation {:>6.1} deg  translation {:>5.1} cm  3D IoU {:.2}{handle}\n",
+            "  {id:<24} {:<7} rotation {:>6.1} deg (up {:>5.1})  translation {:>5.1} cm  3D IoU {:.2}{handle}\n",
             r.category.name(),
             r.rot_deg,
+            r.up_deg,
             r.trans_cm,
             r.iou
         );

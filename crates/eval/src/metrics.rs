@@ -174,6 +174,9 @@ pub struct ObjectResult {
     /// defined for a category the NOCS columns treat as symmetric: a mug
     /// whose handle is visible (`None` otherwise).
     pub handle_rot_deg: Option<f64>,
+    /// Angle between the estimated and the true up (`y`) axes, degrees: the
+    /// tilt part of the rotation error (the rest is azimuth about `y`).
+    pub up_deg: f64,
 }
 
 /// Rotation error above which an estimate counts as flipped, degrees.
@@ -192,12 +195,18 @@ impl ObjectResult {
         let (rot_deg, trans_cm) = pose_errors(&paper, est);
         let handle_rot_deg =
             (gt.category == Category::Mug && gt.handle_visible).then(|| pose_errors(gt, est).0);
+        let (y1, y2) = (
+            gt.pose.rotation * Vector3::y(),
+            est.pose.rotation * Vector3::y(),
+        );
+        let up_deg = y1.angle(&y2).to_degrees();
         Self {
             category: gt.category.clone(),
             iou: iou_3d(&paper, est, mode),
             rot_deg,
             trans_cm,
             handle_rot_deg,
+            up_deg,
         }
     }
 
@@ -209,6 +218,7 @@ impl ObjectResult {
             rot_deg: 180.0,
             trans_cm: f64::INFINITY,
             handle_rot_deg: (gt.category == Category::Mug && gt.handle_visible).then_some(180.0),
+            up_deg: 180.0,
         }
     }
 }
@@ -464,6 +474,7 @@ mod tests {
             rot_deg: rot,
             trans_cm: cm,
             handle_rot_deg: None,
+            up_deg: rot,
         };
         let results = [
             r(Category::Mug, 0.6, 4.0, 1.0),
