@@ -11,6 +11,11 @@
 //!
 //! Without the `onnx` feature (or without provisioned models) it uses the
 //! classical descriptor.
+//!
+//! With `EXPLAIN_DUMP=DIR`, it also writes `DIR/<object>.png` for each
+//! object: the frame around the target, once with the chosen hypothesis and
+//! once with the one nearest the ground truth, rendered over the target
+//! mask (yellow: both, green: the mask only, red: the rendering only).
 
 use std::path::Path;
 use std::process::ExitCode;
@@ -83,6 +88,24 @@ fn explain(
             "  {:<28} {:>6} {:>6} {:>6} {:>6} {:>7} {:>7} {:>7} {:>6} {:>6}",
             "hypothesis", "iou", "depth", "feat", "up", "score", "full°", "sym°", "cm", "s/gt"
         );
+        if let Ok(dir) = std::env::var("EXPLAIN_DUMP") {
+            let nearest = (0..e.hypotheses.len())
+                .min_by(|&a, &b| {
+                    let err = |i: usize| {
+                        full(&ObjectPose::new(
+                            gt.category.clone(),
+                            e.hypotheses[i].pose,
+                            e.extents,
+                        ))
+                    };
+                    err(a).total_cmp(&err(b))
+                })
+                .unwrap_or(e.chosen);
+            let poses = [e.hypotheses[e.chosen].pose, e.hypotheses[nearest].pose];
+            let img = overlay(frame, mask, &model.mesh, &poses)?;
+            let path = Path::new(&dir).join(format!("{id}.png"));
+            universal6d_core::io::save_rgb(&img, &path).map_err(|e| e.to_string())?;
+        }
         for (i, h) in e.hypotheses.iter().enumerate() {
             let p = ObjectPose::new(gt.category.clone(), h.pose, e.extents);
             let c = h.compare;
@@ -105,6 +128,52 @@ fn explain(
         }
     }
     Ok(())
+}
+
+/// The frame around `mask`, once per pose, with the mesh rendered at the
+/// pose over the mask (yellow: both, green: mask only, red: render only).
+fn overlay(
+    frame: &RgbdFrame,
+    mask: &Mask,
+    mesh: &Mesh,
+    poses: &[universal6d_core::Sim3],
+) -> Result<universal6d_core::RgbImage, String> {
+    use universal6d_render::{CpuRasterizer, Renderer};
+    let (u0, v0, u1, v1) = mask.bounding_box().ok_or("empty mask")?;
+    let pad = (u1 - u0).max(v1 - v0) / 4 + 4;
+    let (w, h) = mask.size();
+    let (x0, y0) = (u0.saturating_sub(pad), v0.saturating_sub(pad));
+    let (x1, y1) = ((u1 + pad).min(w - 1), (v1 + pad).min(h - 1));
+    let (cw, ch) = (x1 - x0 + 1, y1 - y0 + 1);
+    let renders = poses
+        .iter()
+        .map(|p| CpuRasterizer::default().render(mesh, p, frame.intrinsics()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| e.to_string())?;
+    let n = renders.len() as u32;
+    Ok(universal6d_core::RgbImage::from_fn(
+        cw * n + 4 * (n - 1),
+        ch,
+        |x, y| {
+            let (k, xx) = ((x / (cw + 4)) as usize, x % (cw + 4));
+            if xx >= cw {
+                return [255, 255, 255];
+            }
+            let (u, v) = (x0 + xx, y0 + y);
+            let c = frame.color().get(u, v).copied().unwrap_or([0, 0, 0]);
+            let m = mask.get(u, v).copied().unwrap_or(false);
+            let r = renders[k].mask.get(u, v).copied().unwrap_or(false);
+            let tint = match (m, r) {
+                (true, true) => Some([255u8, 255, 0]),
+                (true, false) => Some([0, 255, 0]),
+                (false, true) => Some([255, 0, 0]),
+                (false, false) => None,
+            };
+            tint.map_or(c.map(|a| a / 2), |t| {
+                [0, 1, 2].map(|i| ((u16::from(c[i]) + 2 * u16::from(t[i])) / 3) as u8)
+            })
+        },
+    ))
 }
 
 fn run(args: &[String]) -> Result<(), String> {
