@@ -3,33 +3,26 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use nalgebra::{Rotation3, Unit, Vector3};
-use universal6d_core::{Category, Intrinsics, RgbdFrame, Sim3};
-use universal6d_refine::{IcpConfig, RefineTarget, icp_fit};
-use universal6d_render::{CpuRasterizer, Renderer};
-use universal6d_synth::reference_instance;
+use universal6d_core::{Category, Sim3};
+use universal6d_refine::{IcpConfig, icp_fit};
 
 #[test]
 fn a_fit_about_the_up_axis_stays_upright_and_closes_the_azimuth() {
-    let k = Intrinsics::real275();
-    for (i, category) in [Category::Camera, Category::Mug, Category::Laptop]
-        .into_iter()
-        .enumerate()
-    {
-        let mesh = reference_instance(&category, 4).unwrap();
+    for (i, category) in common::CATEGORIES.into_iter().enumerate() {
         // Seen from above at 40-60°: the object's up axis is the plane's
         // normal, which points up and towards the camera.
-        let gt = Sim3::new(
+        let (mesh, gt, target) = common::own_depth(
+            &category,
+            4,
             Rotation3::from_euler_angles(2.3 + 0.1 * i as f64, 0.0, 0.0)
                 * Rotation3::from_axis_angle(&Vector3::y_axis(), 0.8 * i as f64),
             Vector3::new(0.02, -0.01, 0.7),
-            0.25,
-        )
-        .unwrap();
+            Clone::clone,
+        );
         let up = Unit::new_normalize(gt.rotation * Vector3::y());
-        let r = CpuRasterizer::default().render(&mesh, &gt, &k).unwrap();
-        let frame = RgbdFrame::new(r.color, r.depth, k).unwrap();
-        let target = RefineTarget::from_frame(&frame, &r.mask, 64, 300).unwrap();
         // 12° off in azimuth, 1 cm off and 10 % small.
         let start = Sim3 {
             rotation: Rotation3::from_axis_angle(&up, 12f64.to_radians()) * gt.rotation,

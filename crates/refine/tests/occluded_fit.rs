@@ -7,11 +7,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use nalgebra::{Rotation3, Vector3};
-use universal6d_core::{Category, Intrinsics, Mask, RgbdFrame, Sim3};
-use universal6d_refine::{IcpConfig, RefineTarget, icp_fit};
-use universal6d_render::{CpuRasterizer, Renderer};
-use universal6d_synth::reference_instance;
+use universal6d_core::{Category, Mask, Sim3};
+use universal6d_refine::{IcpConfig, icp_fit};
 
 /// The mask without the left `fraction` of its column span.
 fn cut_left(m: &Mask, fraction: f64) -> Mask {
@@ -24,24 +24,16 @@ fn cut_left(m: &Mask, fraction: f64) -> Mask {
 
 #[test]
 fn leaving_out_maybe_hidden_vertices_keeps_a_truncated_fit_in_place() {
-    let k = Intrinsics::real275();
     let mut worst_on = 0.0f64;
     let mut best_off = f64::INFINITY;
-    for (i, category) in [Category::Camera, Category::Mug, Category::Laptop]
-        .into_iter()
-        .enumerate()
-    {
-        let mesh = reference_instance(&category, 3).unwrap();
-        let gt = Sim3::new(
+    for (i, category) in common::CATEGORIES.into_iter().enumerate() {
+        let (mesh, gt, target) = common::own_depth(
+            &category,
+            3,
             Rotation3::from_euler_angles(2.2 + 0.3 * i as f64, 0.4, 0.1 * i as f64),
             Vector3::new(0.03, -0.02, 0.7),
-            0.25,
-        )
-        .unwrap();
-        let r = CpuRasterizer::default().render(&mesh, &gt, &k).unwrap();
-        let frame = RgbdFrame::new(r.color, r.depth, k).unwrap();
-        let mask = cut_left(&r.mask, 0.35);
-        let target = RefineTarget::from_frame(&frame, &mask, 64, 300).unwrap();
+            |m| cut_left(m, 0.35),
+        );
         let mut cfg = IcpConfig::default();
         cfg.iterations = 8;
         cfg.two_sided = true;

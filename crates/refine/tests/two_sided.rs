@@ -9,6 +9,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use nalgebra::{Rotation3, Vector3};
 use universal6d_core::{Category, Intrinsics, RgbdFrame, Sim3};
 use universal6d_refine::{RefineTarget, icp_refine, icp_refine_two_sided};
@@ -17,21 +19,14 @@ use universal6d_synth::reference_instance;
 
 #[test]
 fn two_sided_icp_fits_a_shifted_small_start_near_the_truth() {
-    let k = Intrinsics::real275();
-    for (i, category) in [Category::Camera, Category::Mug, Category::Laptop]
-        .into_iter()
-        .enumerate()
-    {
-        let mesh = reference_instance(&category, 5).unwrap();
-        let gt = Sim3::new(
+    for (i, category) in common::CATEGORIES.into_iter().enumerate() {
+        let (mesh, gt, target) = common::own_depth(
+            &category,
+            5,
             Rotation3::from_euler_angles(2.0 + 0.3 * i as f64, 0.5, 0.2 * i as f64),
             Vector3::new(0.02, -0.03, 0.7),
-            0.25,
-        )
-        .unwrap();
-        let r = CpuRasterizer::default().render(&mesh, &gt, &k).unwrap();
-        let frame = RgbdFrame::new(r.color, r.depth, k).unwrap();
-        let target = RefineTarget::from_frame(&frame, &r.mask, 64, 300).unwrap();
+            Clone::clone,
+        );
         let small = Sim3 {
             scale: gt.scale * 0.8,
             translation: gt.translation + Vector3::new(0.006, -0.008, 0.0),

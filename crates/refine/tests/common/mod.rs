@@ -1,0 +1,31 @@
+//! Set-up shared by the ICP tests: an object rendered on its own, and the
+//! refinement target of its own depth under a mask derived from its
+//! silhouette.
+
+use nalgebra::{Rotation3, Vector3};
+use universal6d_core::{Category, Intrinsics, Mask, Mesh, RgbdFrame, Sim3};
+use universal6d_refine::RefineTarget;
+use universal6d_render::{CpuRasterizer, Renderer};
+use universal6d_synth::reference_instance;
+
+/// The camera, mug and laptop the ICP tests fit.
+pub const CATEGORIES: [Category; 3] = [Category::Camera, Category::Mug, Category::Laptop];
+
+/// The reference instance `seed` of `category` at `rotation`, 0.25 m in
+/// size at `translation`, rendered in the REAL275 camera; the target of its
+/// depth under `mask(silhouette)` (300 points, a 64-pixel crop).
+pub fn own_depth(
+    category: &Category,
+    seed: u64,
+    rotation: Rotation3<f64>,
+    translation: Vector3<f64>,
+    mask: impl FnOnce(&Mask) -> Mask,
+) -> (Mesh, Sim3, RefineTarget) {
+    let k = Intrinsics::real275();
+    let mesh = reference_instance(category, seed).unwrap();
+    let gt = Sim3::new(rotation, translation, 0.25).unwrap();
+    let r = CpuRasterizer::default().render(&mesh, &gt, &k).unwrap();
+    let frame = RgbdFrame::new(r.color, r.depth, k).unwrap();
+    let target = RefineTarget::from_frame(&frame, &mask(&r.mask), 64, 300).unwrap();
+    (mesh, gt, target)
+}
