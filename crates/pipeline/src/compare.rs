@@ -215,7 +215,7 @@ impl CompareTarget {
                 (false, true) => union += 1,
                 (true, false) => {
                     let contradicted = if *seen {
-                        !valid || f64::from(*td) > f64::from(*rd) + tolerance
+                        !universal6d_refine::may_be_hidden(*td, f64::from(*rd), tolerance)
                     } else {
                         false // outside the frame: nothing is known
                     };

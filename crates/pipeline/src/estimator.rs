@@ -1284,9 +1284,7 @@ impl Estimator {
             let mut order: Vec<usize> = (0..scored.len()).collect();
             let key = |i: &usize| scored[*i].compare.map_or(f64::NEG_INFINITY, |c| c.score());
             order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
-            let mut icp = IcpConfig::default();
-            icp.iterations = 8;
-            icp.two_sided = hyp.two_sided_fit;
+            let mut icp = IcpConfig::classical(8, hyp.two_sided_fit);
             icp.hidden_tolerance_m = hyp.visible_fit.then_some(hyp.depth_tolerance_m);
             for &i in order.iter().take(hyp.local_fit) {
                 let stood = matches!(candidates[i].source, HypothesisSource::Upright { .. });

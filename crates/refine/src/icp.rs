@@ -6,7 +6,7 @@ use universal6d_core::{Mesh, Sim3};
 use universal6d_features3d::PointIndex;
 use universal6d_registration::Umeyama;
 
-use crate::{RefineError, RefineTarget, visible_vertices};
+use crate::{RefineError, RefineTarget, may_be_hidden, visible_vertices};
 
 /// How a scaled ICP runs ([`icp_fit`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,6 +35,18 @@ pub struct IcpConfig {
     pub fixed_axis: Option<Unit<Vector3<f64>>>,
 }
 
+impl IcpConfig {
+    /// The classical fit: `iterations` rounds, one- or two-sided, every
+    /// visible vertex paired, free rotation.
+    pub fn classical(iterations: usize, two_sided: bool) -> Self {
+        Self {
+            iterations,
+            two_sided,
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for IcpConfig {
     /// 20 one-sided rounds, every visible vertex paired: [`icp_refine`].
     fn default() -> Self {
@@ -60,11 +72,12 @@ pub fn icp_refine(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<Sim3, RefineError> {
-    let cfg = IcpConfig {
-        iterations,
-        ..IcpConfig::default()
-    };
-    icp_rounds(mesh, coarse, target, &cfg, false).map(|(pose, _)| pose)
+    icp_fit(
+        mesh,
+        coarse,
+        target,
+        &IcpConfig::classical(iterations, false),
+    )
 }
 
 /// [`icp_refine`] with pairs from both sides: besides each visible posed
@@ -86,12 +99,12 @@ pub fn icp_refine_two_sided(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<Sim3, RefineError> {
-    let cfg = IcpConfig {
-        iterations,
-        two_sided: true,
-        ..IcpConfig::default()
-    };
-    icp_fit(mesh, coarse, target, &cfg)
+    icp_fit(
+        mesh,
+        coarse,
+        target,
+        &IcpConfig::classical(iterations, true),
+    )
 }
 
 /// Scaled ICP as `cfg` says: [`icp_refine`] and [`icp_refine_two_sided`]
@@ -139,11 +152,13 @@ pub(crate) fn icp_trace(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
-    let cfg = IcpConfig {
-        iterations,
-        ..IcpConfig::default()
-    };
-    icp_rounds(mesh, coarse, target, &cfg, true)
+    icp_rounds(
+        mesh,
+        coarse,
+        target,
+        &IcpConfig::classical(iterations, false),
+        true,
+    )
 }
 
 /// The ICP rounds; with `final_loss`, the loss at the final pose is
@@ -218,9 +233,10 @@ fn maybe_hidden(target: &RefineTarget, p: &Point3<f64>, tolerance: f64) -> bool 
     let i = y as usize * k.width as usize + x as usize;
     let outside = !target.mask.get(i).copied().unwrap_or(true);
     outside
-        && target.depth.get(i).is_some_and(|&o| {
-            universal6d_core::DepthImage::is_valid_depth(o) && f64::from(o) <= p.z + tolerance
-        })
+        && target
+            .depth
+            .get(i)
+            .is_some_and(|&o| may_be_hidden(o, p.z, tolerance))
 }
 
 /// The pairs of one ICP round at `pose`: visible posed vertices and their

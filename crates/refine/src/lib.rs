@@ -60,7 +60,7 @@ pub use icp::{
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;
 pub use pose_refiner::{PoseRefiner, ScaledIcp};
-pub use problem::{AlignFeatures, LossTerms, RefineTarget, visible_vertices};
+pub use problem::{AlignFeatures, LossTerms, RefineTarget, may_be_hidden, visible_vertices};
 /// The optimisation problem itself, for the finite-difference gradient
 /// checks (feature `test-utils`); not part of the API.
 #[cfg(any(test, feature = "test-utils"))]

@@ -48,6 +48,24 @@ pub fn visible_vertices(
         .collect())
 }
 
+/// The occlusion rule every stage shares: a model surface at depth
+/// `surface_z` (metres) that lands outside the target mask may be hidden
+/// there when the observed depth `observed` is valid and lies in front of
+/// it or at its depth, within `tolerance` (an occluder, or a mask cut short).
+/// An observed surface behind it, or no depth, contradicts it instead.
+///
+/// ```
+/// use universal6d_refine::may_be_hidden;
+/// assert!(may_be_hidden(0.50, 0.60, 0.02)); // something in front of it
+/// assert!(may_be_hidden(0.61, 0.60, 0.02)); // the object itself, cut from the mask
+/// assert!(!may_be_hidden(0.90, 0.60, 0.02)); // the table behind: we would see it
+/// assert!(!may_be_hidden(0.0, 0.60, 0.02)); // no depth
+/// ```
+pub fn may_be_hidden(observed: f32, surface_z: f64, tolerance: f64) -> bool {
+    universal6d_core::DepthImage::is_valid_depth(observed)
+        && f64::from(observed) <= surface_z + tolerance
+}
+
 /// What the refinement aligns to: the target's depth points and its mask
 /// in a square crop.
 #[derive(Debug, Clone)]
@@ -146,9 +164,7 @@ impl RefineTarget {
             .iter()
             .zip(rendered.as_slice().iter().zip(&self.depth))
             .map(|(&m, (&r, &o))| {
-                !m && DepthImage::is_valid_depth(r)
-                    && DepthImage::is_valid_depth(o)
-                    && f64::from(o) <= f64::from(r) + tolerance
+                !m && DepthImage::is_valid_depth(r) && may_be_hidden(o, f64::from(r), tolerance)
             })
             .collect();
         Ok(())
