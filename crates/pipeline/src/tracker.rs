@@ -65,6 +65,20 @@ pub struct TrackerConfig {
     /// development sequences of 100 frames it drifted: a fit's noise,
     /// predicted again, integrates (10°5cm 58.5 against 79.0 without).
     pub constant_velocity: bool,
+    /// Follow the camera's own motion, measured frame to frame by a rigid
+    /// point-to-plane ICP of the whole depth image against the last one
+    /// (the table and the other objects stand still): each frame starts
+    /// from the last pose moved with the camera, and a hidden or lost
+    /// object's pose, and the region it is searched in, move with the
+    /// camera rather than stay fixed to it. Off (the default): a hidden
+    /// object's pose stays where it was in the camera, and an object that
+    /// leaves the view is searched for where it left. On 6 development
+    /// sequences of 100 frames it was mixed: 10°5cm 75.6 → 78.3 on three
+    /// (objects found again after leaving the view), 87.4 → 76.0 on the
+    /// other three.
+    pub ego_motion: bool,
+    /// Depth points of the whole frame the camera's motion is fitted to.
+    pub ego_points: usize,
 }
 
 impl Default for TrackerConfig {
@@ -83,6 +97,8 @@ impl Default for TrackerConfig {
             samples: 10_000,
             seen_surface: true,
             constant_velocity: false,
+            ego_motion: false,
+            ego_points: 3000,
         }
     }
 }
@@ -93,6 +109,13 @@ impl TrackerConfig {
             |field, value: f64, hint| Err(PipelineError::InvalidConfig { field, value, hint });
         if self.shape_frames == 0 {
             return bad("shape_frames", 0.0, "at least 1 frame");
+        }
+        if self.ego_motion && self.ego_points < 100 {
+            return bad(
+                "ego_points",
+                self.ego_points as f64,
+                "at least 100 points (or ego_motion off)",
+            );
         }
         if self.check_size < 8 {
             return bad(
@@ -251,6 +274,24 @@ fn finite(p: &Sim3) -> bool {
         && p.rotation.matrix().iter().all(|v| v.is_finite())
 }
 
+/// ICP rounds of the camera's motion between frames.
+const EGO_ROUNDS: usize = 10;
+
+/// `motion` (the camera's, over one frame), or the identity when it is
+/// more than a hand-held or robot camera moves between frames (15 degrees,
+/// 30 cm): a failed fit must not throw every pose off.
+fn plausible_camera_motion(motion: &Sim3) -> Sim3 {
+    let turn = motion.rotation_angle_rad(&Sim3::identity());
+    if turn <= 15f64.to_radians() && motion.translation.norm() <= 0.3 {
+        Sim3 {
+            scale: 1.0,
+            ..*motion
+        }
+    } else {
+        Sim3::identity()
+    }
+}
+
 /// Half of a rigid motion: half the rotation angle about the same axis,
 /// half the translation.
 fn halved(motion: &Sim3) -> Sim3 {
@@ -366,6 +407,88 @@ pub struct Tracker {
     retry_in: usize,
     frames: usize,
     reinitialisations: usize,
+    /// The camera's motion between frames ([`TrackerConfig::ego_motion`]).
+    ego: CameraMotion,
+}
+
+/// The camera's own motion between consecutive frames, measured by a rigid
+/// point-to-plane ICP of the frame's depth points against the last frame's
+/// (the scene mostly stands still; a moving object is trimmed as an
+/// outlier). One per camera: several [`Tracker`]s of the objects of one
+/// sequence can share it through [`Tracker::track_moved`].
+///
+/// ```
+/// use universal6d_pipeline::{CameraMotion, Sim3};
+/// use universal6d_synth::{Sequence, SequenceConfig};
+///
+/// let mut cfg = SequenceConfig::default();
+/// cfg.frames = 2;
+/// let seq = Sequence::new(2, &cfg).unwrap();
+/// let mut ego = CameraMotion::new(2000);
+/// // The first frame has nothing to move from.
+/// assert_eq!(ego.update(&seq.frame(0).unwrap().frame), Sim3::identity());
+/// let m = ego.update(&seq.frame(1).unwrap().frame);
+/// assert!(m.rotation_angle_deg(&Sim3::identity()) < 15.0);
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct CameraMotion {
+    points: usize,
+    /// The last frame's depth points with normals (camera frame), and the
+    /// motion measured into it.
+    last: Option<(SurfaceSamples, Sim3)>,
+}
+
+impl CameraMotion {
+    /// Fitting `points` depth points of each frame (at least 100).
+    pub fn new(points: usize) -> Self {
+        Self {
+            points: points.max(100),
+            last: None,
+        }
+    }
+
+    /// The camera's motion from the last frame into `frame` — a world
+    /// point seen at `x` then is seen at `motion.apply(x)` now — and
+    /// `frame` kept for the next call. The identity on the first frame, and
+    /// when the fit fails or moves more than a camera does between frames
+    /// (15 degrees, 30 cm).
+    pub fn update(&mut self, frame: &RgbdFrame) -> Sim3 {
+        let (w, h) = frame.depth().size();
+        let Ok(target) =
+            RefineTarget::from_frame(frame, &Mask::filled(w, h, true), 64, self.points)
+        else {
+            self.last = None;
+            return Sim3::identity();
+        };
+        let motion = match &self.last {
+            // From the last motion: the camera moves smoothly.
+            Some((last, before)) if target.points.len() >= 100 => {
+                match icp_point_to_plane(last, Visibility::Facing, before, &target, EGO_ROUNDS) {
+                    Ok((m, _)) if finite(&m) => plausible_camera_motion(&m),
+                    _ => Sim3::identity(),
+                }
+            }
+            _ => Sim3::identity(),
+        };
+        let normals = estimate_normals(
+            &target.points,
+            &PointIndex::new(&target.points),
+            10,
+            &Point3::origin(),
+        );
+        let here = SurfaceSamples {
+            points: target.points,
+            normals,
+            triangles: Vec::new(),
+        };
+        self.last = Some((here, motion));
+        motion
+    }
+
+    /// Forgets the last frame.
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
 }
 
 /// Rendered pixels of the object that agree with the observed depth, that
@@ -409,6 +532,7 @@ impl Tracker {
             retry_in: 0,
             frames: 0,
             reinitialisations: 0,
+            ego: CameraMotion::new(TrackerConfig::default().ego_points),
         }
     }
 
@@ -419,6 +543,7 @@ impl Tracker {
     pub fn with_config(mut self, config: TrackerConfig) -> Result<Self, PipelineError> {
         config.validate()?;
         self.config = config;
+        self.ego = CameraMotion::new(config.ego_points);
         Ok(self)
     }
 
@@ -454,10 +579,13 @@ impl Tracker {
         self.cloud = Cloud::default();
         self.last = None;
         self.frames = 0;
+        self.ego.reset();
     }
 
     /// Tracks the object in `frame`. `mask` is required on the first frame
-    /// (and after [`Tracker::reset`]); later it is optional.
+    /// (and after [`Tracker::reset`]); later it is optional. With
+    /// [`TrackerConfig::ego_motion`], the tracker measures the camera's
+    /// motion itself ([`CameraMotion`]).
     ///
     /// # Errors
     /// [`PipelineError::EmptyMask`] when the first frame has no mask (or an
@@ -468,11 +596,34 @@ impl Tracker {
         frame: &RgbdFrame,
         mask: Option<&Mask>,
     ) -> Result<TrackState, PipelineError> {
+        let motion = if self.config.ego_motion {
+            self.ego.update(frame)
+        } else {
+            Sim3::identity()
+        };
+        self.track_moved(frame, mask, &motion)
+    }
+
+    /// [`Tracker::track`] with the camera's motion since the last frame
+    /// given (a world point seen at `x` then is seen at
+    /// `camera_motion.apply(x)` now): from the robot's odometry, or one
+    /// [`CameraMotion`] shared by the trackers of every object in view.
+    /// The identity says the camera stood still.
+    ///
+    /// # Errors
+    /// As [`Tracker::track`].
+    pub fn track_moved(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: Option<&Mask>,
+        camera_motion: &Sim3,
+    ) -> Result<TrackState, PipelineError> {
         let start = Instant::now();
         if let Some(m) = mask {
             frame.check_mask(m)?;
         }
         let index = self.frames;
+        let camera_motion = *camera_motion;
         let averaging = self
             .shape
             .as_ref()
@@ -481,7 +632,7 @@ impl Tracker {
             (None, None) => return Err(PipelineError::EmptyMask),
             (None, Some(m)) => self.initialise(frame, m)?,
             (Some(_), Some(m)) if averaging => self.initialise(frame, m)?,
-            (Some(_), _) => self.follow(frame, mask)?,
+            (Some(_), _) => self.follow(frame, mask, &camera_motion)?,
         };
         self.frames += 1;
         state.frame = index;
@@ -590,13 +741,31 @@ impl Tracker {
         &mut self,
         frame: &RgbdFrame,
         mask: Option<&Mask>,
+        camera_motion: &Sim3,
     ) -> Result<TrackState, PipelineError> {
         let (last, silhouette) = self.last.clone().ok_or(PipelineError::EmptyMask)?;
         let Some(shape) = self.shape.clone() else {
             return Err(PipelineError::EmptyMask);
         };
-        // Constant velocity: the last frame's motion again.
-        let predicted = self.velocity.compose(&last);
+        // The camera's own motion, then (constant velocity) the last
+        // frame's motion again.
+        let predicted = self.velocity.compose(&camera_motion.compose(&last));
+        // A silhouette that moved with the camera is searched where it is
+        // now.
+        let shift = frame
+            .intrinsics()
+            .project(&Point3::from(last.translation))
+            .zip(
+                frame
+                    .intrinsics()
+                    .project(&Point3::from(predicted.translation)),
+            )
+            .map_or(0.0, |(a, b)| (a.0 - b.0).hypot(a.1 - b.1));
+        let silhouette = if shift > f64::from(self.config.search_px) / 2.0 {
+            self.silhouette(&shape, frame, &predicted)?
+        } else {
+            silhouette
+        };
         let cfg = self.config;
         let region = match mask {
             Some(m) => m.clone(),
@@ -629,7 +798,8 @@ impl Tracker {
         {
             self.cloud.add(&f.points, &f.normals, &pose);
             if cfg.constant_velocity {
-                self.velocity = plausible_motion(&pose.compose(&last.inverse()), pose.scale);
+                let moved = camera_motion.compose(&last);
+                self.velocity = plausible_motion(&pose.compose(&moved.inverse()), pose.scale);
             }
             self.last = Some((pose, seen.clone()));
             self.retry_in = 0;
@@ -697,6 +867,20 @@ impl Tracker {
             // describe), the track goes on coasting.
             Err(_) => Ok(lost_state(self)),
         }
+    }
+
+    /// The object's whole silhouette at `pose` in `frame`.
+    fn silhouette(
+        &self,
+        shape: &Shape,
+        frame: &RgbdFrame,
+        pose: &Sim3,
+    ) -> Result<Mask, PipelineError> {
+        let r = self
+            .estimator
+            .renderer
+            .render(&shape.mesh, pose, frame.intrinsics())?;
+        Ok(r.mask)
     }
 
     /// The depth points of `region` near the object's surface at `from`
