@@ -159,6 +159,11 @@ pub struct TrackerArgs {
     /// Frames whose full estimates are averaged into the kept scale and shape.
     #[arg(long, default_value_t = 1)]
     pub shape_frames: usize,
+    /// Follow the camera's own motion, measured from the depth, so that a
+    /// hidden or lost object's pose moves with the camera (off by default:
+    /// mixed on the development sequences).
+    #[arg(long)]
+    pub ego_motion: bool,
 }
 
 #[derive(Debug, Args)]

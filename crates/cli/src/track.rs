@@ -16,7 +16,8 @@ use universal6d_eval::{
     TrackingTable, trivial_baseline,
 };
 use universal6d_pipeline::{
-    Estimator, ForwardUnit, ReferenceModel, TrackState, TrackStatus, Tracker, TrackerConfig,
+    CameraMotion, Estimator, ForwardUnit, ReferenceModel, TrackState, TrackStatus, Tracker,
+    TrackerConfig,
 };
 use universal6d_synth::{Sequence, SequenceConfig, reference_instance};
 
@@ -43,6 +44,7 @@ fn tracker_config(t: &TrackerArgs) -> TrackerConfig {
     c.seen_surface = !t.no_seen_surface;
     c.constant_velocity = t.velocity;
     c.shape_frames = t.shape_frames;
+    c.ego_motion = t.ego_motion;
     c
 }
 
@@ -529,8 +531,19 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
                 Series::new(&o.id, &o.category, b.frames),
             ));
         }
+        // One measure of the camera's motion for all the objects in view.
+        let config = tracker_config(t);
+        let mut ego = CameraMotion::new(config.ego_points);
         for i in 0..b.frames {
             let f = if i == 0 { first.clone() } else { seq.frame(i)? };
+            let t0 = Instant::now();
+            let motion = if config.ego_motion {
+                ego.update(&f.frame)
+            } else {
+                Sim3::identity()
+            };
+            // Shared by the objects: each frame's time carries its share.
+            let motion_ms = t0.elapsed().as_secs_f64() * 1e3 / objects.len().max(1) as f64;
             let mut boxes = Vec::new();
             for (id, category, tracker, r, tr, sc, tv) in &mut objects {
                 let gt = f.objects.iter().find(|o| &o.id == id);
@@ -538,8 +551,9 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
                     (0, _) | (_, MaskUse::All) => gt.map(|o| &o.mask),
                     (_, MaskUse::First) => None,
                 };
-                let s = tracker.track(&f.frame, mask)?;
-                tr.ms.push(s.timings.total_ms);
+                let t0 = Instant::now();
+                let s = tracker.track_moved(&f.frame, mask, &motion)?;
+                tr.ms.push(t0.elapsed().as_secs_f64() * 1e3 + motion_ms);
                 tr.reinitialisations = s.reinitialisations;
                 let Some(gt) = gt else { continue };
                 let mut truth = ObjectPose::new(category.clone(), gt.pose, gt.extents);
