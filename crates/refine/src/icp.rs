@@ -437,6 +437,24 @@ pub fn icp_point_to_plane(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
+    icp_point_to_plane_within(samples, visibility, from, target, iterations, f64::INFINITY)
+}
+
+/// [`icp_point_to_plane`], where a pair farther apart than `reach_m`
+/// (camera units) never counts, whatever the median: for a start known to
+/// be close (the camera's motion from the last one), so that a surface that
+/// moved on its own (an occluder passing) does not pull the fit.
+///
+/// # Errors
+/// As [`icp_point_to_plane`].
+pub fn icp_point_to_plane_within(
+    samples: &SurfaceSamples,
+    visibility: Visibility<'_>,
+    from: &Sim3,
+    target: &RefineTarget,
+    iterations: usize,
+    reach_m: f64,
+) -> Result<(Sim3, Vec<f64>), RefineError> {
     use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
     use universal6d_render::CpuRasterizer;
     if target.points.len() < 6 {
@@ -529,7 +547,9 @@ pub fn icp_point_to_plane(
         // Coarse to fine: pairs up to 5 % of the object's size apart count
         // at first (a start off along one face's normal must not lose that
         // face), the floor halving every 3 rounds down to 2.5 medians.
-        let cut = (2.5 * d[d.len() / 2]).max(0.05 * size * 0.5f64.powi((round / 3) as i32));
+        let cut = (2.5 * d[d.len() / 2])
+            .max(0.05 * size * 0.5f64.powi((round / 3) as i32))
+            .min(reach_m);
         pairs.retain(|x| x.3 <= cut);
         if pairs.len() < 6 {
             break;

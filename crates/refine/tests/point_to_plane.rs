@@ -187,3 +187,47 @@ fn a_seen_surface_is_a_model_too() {
         );
     }
 }
+
+/// A reach bounds the pairs: a quarter of a large surface's target points
+/// 6 cm in front of it (an occluder) pull the unbounded fit, whose first
+/// rounds keep pairs up to 5 % of the size (7.5 cm here) apart, and not
+/// the one whose pairs may be at most 2 cm apart. (Points moved along the
+/// surface stay within reach of it: the reach does not help there.)
+#[test]
+fn pairs_beyond_the_reach_do_not_pull_the_fit() {
+    use universal6d_features3d::{PointIndex, estimate_normals};
+    use universal6d_refine::icp_point_to_plane_within;
+    let mesh = reference_instance(&Category::Laptop, 2).unwrap();
+    // A surface the size of a table top, 2.5 m away.
+    let gt = Sim3::new(
+        Rotation3::from_euler_angles(-0.6, 0.7, 0.0),
+        Vector3::new(0.0, 0.0, 2.5),
+        1.5,
+    )
+    .unwrap();
+    let first = target_of(&mesh, &gt);
+    let normals = estimate_normals(
+        &first.points,
+        &PointIndex::new(&first.points),
+        10,
+        &nalgebra::Point3::origin(),
+    );
+    let inv = gt.inverse();
+    let cloud = SurfaceSamples {
+        points: first.points.iter().map(|p| inv.apply(p)).collect(),
+        normals: normals.iter().map(|n| gt.rotation.inverse() * n).collect(),
+        triangles: Vec::new(),
+    };
+    let mut target = first.clone();
+    let n = target.points.len();
+    for p in target.points.iter_mut().take(n / 4) {
+        p.z -= 0.06;
+    }
+    let moved = |p: &Sim3| (p.translation - gt.translation).norm() + p.rotation_angle_rad(&gt);
+    let (free, _) = icp_point_to_plane(&cloud, Visibility::Facing, &gt, &target, 10).unwrap();
+    let (bounded, _) =
+        icp_point_to_plane_within(&cloud, Visibility::Facing, &gt, &target, 10, 0.02).unwrap();
+    // Measured: 0.076 (metres plus radians) against 3e-16.
+    assert!(moved(&free) > 0.01, "{}", moved(&free));
+    assert!(moved(&bounded) < 1e-6, "{}", moved(&bounded));
+}
