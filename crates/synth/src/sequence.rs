@@ -65,6 +65,9 @@ pub struct SequenceFrame {
     pub objects: Vec<SceneObject>,
     /// Whether the occluder is in view.
     pub occluded: bool,
+    /// The camera's pose: world to camera (ground truth; the camera's
+    /// motion from frame `a` to `b` is `b.world_to_camera ∘ a.world_to_camera⁻¹`).
+    pub world_to_camera: Sim3,
 }
 
 /// The camera path: smooth functions of time.
@@ -313,6 +316,7 @@ impl Sequence {
             frame,
             objects,
             occluded: bar.is_some(),
+            world_to_camera: world_to_cam,
         })
     }
 }
