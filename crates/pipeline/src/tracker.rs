@@ -12,7 +12,9 @@ use std::time::Instant;
 use nalgebra::{Point3, Vector3};
 use universal6d_core::{DepthImage, Mask, Mesh, RgbdFrame, Sim3};
 use universal6d_features3d::{PointIndex, estimate_normals};
-use universal6d_refine::{RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane};
+use universal6d_refine::{
+    RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane, icp_point_to_plane_within,
+};
 
 use crate::estimator::ms;
 use crate::{Estimator, PipelineError, PoseEstimate, ReferenceModel, Warning};
@@ -70,12 +72,11 @@ pub struct TrackerConfig {
     /// (the table and the other objects stand still): each frame starts
     /// from the last pose moved with the camera, and a hidden or lost
     /// object's pose, and the region it is searched in, move with the
-    /// camera rather than stay fixed to it. Off (the default): a hidden
-    /// object's pose stays where it was in the camera, and an object that
-    /// leaves the view is searched for where it left. On 6 development
-    /// sequences of 100 frames it was mixed: 10°5cm 75.6 → 78.3 on three
-    /// (objects found again after leaving the view), 87.4 → 76.0 on the
-    /// other three.
+    /// camera rather than stay fixed to it. On by default: on 6
+    /// development sequences of 100 frames, 10°5cm 81.5 → 85.1 and no
+    /// drift 68 → 90 %. Off: a hidden object's pose stays where it was in
+    /// the camera, and an object that leaves the view is searched for
+    /// where it left.
     pub ego_motion: bool,
     /// Depth points of the whole frame the camera's motion is fitted to.
     pub ego_points: usize,
@@ -97,7 +98,7 @@ impl Default for TrackerConfig {
             samples: 10_000,
             seen_surface: true,
             constant_velocity: false,
-            ego_motion: false,
+            ego_motion: true,
             ego_points: 3000,
         }
     }
@@ -276,6 +277,18 @@ fn finite(p: &Sim3) -> bool {
 
 /// ICP rounds of the camera's motion between frames.
 const EGO_ROUNDS: usize = 10;
+/// A camera-motion fit that differs from the last motion by more than
+/// this turn (degrees) or shift (metres) jumped.
+const EGO_JUMP_DEG: f64 = 1.0;
+/// See [`EGO_JUMP_DEG`].
+const EGO_JUMP_M: f64 = 0.01;
+/// Frames in a row a jumping fit gives way to the last motion; then it
+/// stands (the camera did change its motion).
+const EGO_MAX_JUMPS: usize = 10;
+/// Pairs of the camera-motion fit farther apart than this (metres) do not
+/// count: the fit starts from the last motion, and a camera moving smoothly
+/// brings the still scene within it; an occluder passing does not.
+const EGO_REACH_M: f64 = 0.03;
 
 /// `motion` (the camera's, over one frame), or the identity when it is
 /// more than a hand-held or robot camera moves between frames (15 degrees,
@@ -436,6 +449,10 @@ pub struct CameraMotion {
     /// The last frame's depth points with normals (camera frame), and the
     /// motion measured into it.
     last: Option<(SurfaceSamples, Sim3)>,
+    /// Frames in a row whose fit jumped away from the last motion.
+    jumps: usize,
+    /// Whether the last motion was fitted (not the first frame's identity).
+    fitted: bool,
 }
 
 impl CameraMotion {
@@ -444,6 +461,8 @@ impl CameraMotion {
         Self {
             points: points.max(100),
             last: None,
+            jumps: 0,
+            fitted: false,
         }
     }
 
@@ -451,24 +470,53 @@ impl CameraMotion {
     /// point seen at `x` then is seen at `motion.apply(x)` now — and
     /// `frame` kept for the next call. The identity on the first frame, and
     /// when the fit fails or moves more than a camera does between frames
-    /// (15 degrees, 30 cm).
+    /// (15 degrees, 30 cm). The camera moves smoothly: a fit that jumps
+    /// from the last motion (by more than 1 degree or 1 cm; an occluder
+    /// passing close in front pulls the whole-frame fit) gives way to the
+    /// last motion, for at most 10 frames in a row.
     pub fn update(&mut self, frame: &RgbdFrame) -> Sim3 {
         let (w, h) = frame.depth().size();
         let Ok(target) =
             RefineTarget::from_frame(frame, &Mask::filled(w, h, true), 64, self.points)
         else {
-            self.last = None;
+            self.reset();
             return Sim3::identity();
         };
         let motion = match &self.last {
             // From the last motion: the camera moves smoothly.
             Some((last, before)) if target.points.len() >= 100 => {
-                match icp_point_to_plane(last, Visibility::Facing, before, &target, EGO_ROUNDS) {
+                match icp_point_to_plane_within(
+                    last,
+                    Visibility::Facing,
+                    before,
+                    &target,
+                    EGO_ROUNDS,
+                    EGO_REACH_M,
+                ) {
                     Ok((m, _)) if finite(&m) => plausible_camera_motion(&m),
                     _ => Sim3::identity(),
                 }
             }
             _ => Sim3::identity(),
+        };
+        // A camera moves smoothly: a fit that jumps from the last motion
+        // (an occluder passing close in front pulled it) gives way to the
+        // last motion, for at most EGO_MAX_JUMPS frames in a row.
+        let motion = match &self.last {
+            Some((_, before))
+                if self.fitted
+                    && self.jumps < EGO_MAX_JUMPS
+                    && (motion.rotation_angle_deg(before) > EGO_JUMP_DEG
+                        || (motion.translation - before.translation).norm() > EGO_JUMP_M) =>
+            {
+                self.jumps += 1;
+                *before
+            }
+            _ => {
+                self.jumps = 0;
+                self.fitted = self.last.is_some();
+                motion
+            }
         };
         let normals = estimate_normals(
             &target.points,
@@ -488,6 +536,8 @@ impl CameraMotion {
     /// Forgets the last frame.
     pub fn reset(&mut self) {
         self.last = None;
+        self.jumps = 0;
+        self.fitted = false;
     }
 }
 
@@ -512,6 +562,20 @@ fn agreement(rendered: &DepthImage, observed: &[f32], tolerance: f64) -> (usize,
         }
     }
     (agree, contra, all)
+}
+
+/// The rendered pixels (`rendered`, 0 where empty) that no nearer
+/// observed surface hides (by more than `tolerance` metres).
+fn not_hidden(rendered: &DepthImage, observed: &DepthImage, tolerance: f64) -> Mask {
+    let (w, h) = rendered.size();
+    Mask::from_fn(w, h, |u, v| {
+        let rd = rendered.get(u, v).copied().unwrap_or(0.0);
+        if !DepthImage::is_valid_depth(rd) {
+            return false;
+        }
+        let o = observed.get(u, v).copied().unwrap_or(0.0);
+        !(DepthImage::is_valid_depth(o) && f64::from(o) < f64::from(rd) - tolerance)
+    })
 }
 
 impl Tracker {
@@ -1039,15 +1103,7 @@ impl Tracker {
         let tol = self.config.depth_tolerance_m;
         let observed = frame.depth().as_slice();
         let (agree, contra, all) = agreement(&r.depth, observed, tol);
-        let seen = Mask::from_fn(k.width, k.height, |u, v| {
-            let rd = r.depth.get(u, v).copied().unwrap_or(0.0);
-            if !DepthImage::is_valid_depth(rd) {
-                return false;
-            }
-            let o = frame.depth().get(u, v).copied().unwrap_or(0.0);
-            // Hidden where a nearer surface is observed.
-            !(DepthImage::is_valid_depth(o) && f64::from(o) < f64::from(rd) - tol)
-        });
+        let seen = not_hidden(&r.depth, frame.depth(), tol);
         // Nothing to compare (all hidden or without depth) contradicts nothing.
         let share = |a: usize, b: usize, none| if b == 0 { none } else { a as f64 / b as f64 };
         Ok((

@@ -202,3 +202,31 @@ fn the_camera_motion_is_measured_from_the_depth() {
     assert!(moved > 0.5, "the camera moved {moved} degrees");
     assert!(worst.0 < 1.5 && worst.1 < 0.005, "worst {worst:?}");
 }
+
+#[test]
+fn an_occluder_passing_close_in_front_does_not_throw_the_camera_motion() {
+    // Sequence 1001 of 100 frames (the occluder's pass depends on the
+    // length): the bar passes in front during frames 1-20.
+    let seq = Sequence::new(1001, &SequenceConfig::default()).unwrap();
+    let mut ego = CameraMotion::new(3000);
+    let mut last: Option<Sim3> = None;
+    let (mut worst, mut occluded) = ((0.0f64, 0.0f64), 0);
+    let x = nalgebra::Point3::new(0.0, 0.0, 0.8);
+    for i in 0..21 {
+        let f = seq.frame(i).unwrap();
+        let m = ego.update(&f.frame);
+        if let Some(before) = last {
+            let truth = f.world_to_camera.compose(&before.inverse());
+            occluded += usize::from(f.occluded);
+            worst = (
+                worst.0.max(m.rotation_angle_deg(&truth)),
+                worst.1.max((m.apply(&x) - truth.apply(&x)).norm()),
+            );
+        }
+        last = Some(f.world_to_camera);
+    }
+    assert!(occluded >= 15, "{occluded} frames with the bar");
+    // Worst frame 0.89 degrees and 7 mm at 0.8 m; without the smoothness
+    // gate the bar pulled the fit 4.2 degrees and 2.2 cm off.
+    assert!(worst.0 < 1.5 && worst.1 < 0.01, "worst {worst:?}");
+}
