@@ -159,11 +159,11 @@ pub struct TrackerArgs {
     /// Frames whose full estimates are averaged into the kept scale and shape.
     #[arg(long, default_value_t = 1)]
     pub shape_frames: usize,
-    /// Follow the camera's own motion, measured from the depth, so that a
-    /// hidden or lost object's pose moves with the camera (off by default:
-    /// mixed on the development sequences).
+    /// Do not follow the camera's own motion (measured from the depth):
+    /// a hidden or lost object's pose then stays fixed to the camera (an
+    /// ablation).
     #[arg(long)]
-    pub ego_motion: bool,
+    pub no_ego_motion: bool,
 }
 
 #[derive(Debug, Args)]
@@ -184,6 +184,11 @@ struct BenchTrackingArgs {
     /// Masks given to the tracker after the first frame.
     #[arg(long, value_enum, default_value_t = track::MaskUse::First)]
     masks: track::MaskUse,
+    /// Give the tracker the exact camera motion of the generated sequence
+    /// (an oracle ablation for `--ego-motion`: it separates the idea from
+    /// the accuracy of the motion measured from the depth).
+    #[arg(long)]
+    exact_camera_motion: bool,
     /// Write the first sequence's strip picture (every 10th frame, truth and tracker) here.
     #[arg(long)]
     strip: Option<PathBuf>,
@@ -601,6 +606,7 @@ fn main() -> ExitCode {
                 sequences: a.sequences,
                 frames: a.frames,
                 baseline_every: a.baseline_every,
+                exact_camera_motion: a.exact_camera_motion,
                 masks: a.masks,
                 strip: a.strip,
             },

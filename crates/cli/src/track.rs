@@ -44,7 +44,7 @@ fn tracker_config(t: &TrackerArgs) -> TrackerConfig {
     c.seen_surface = !t.no_seen_surface;
     c.constant_velocity = t.velocity;
     c.shape_frames = t.shape_frames;
-    c.ego_motion = t.ego_motion;
+    c.ego_motion = !t.no_ego_motion;
     c
 }
 
@@ -434,6 +434,8 @@ pub struct BenchTracking {
     pub frames: usize,
     /// The per-frame estimator runs on every k-th frame.
     pub baseline_every: usize,
+    /// Give the trackers the sequence's exact camera motion.
+    pub exact_camera_motion: bool,
     /// Masks given to the tracker.
     pub masks: MaskUse,
     /// Strip picture of the first sequence, when given.
@@ -534,10 +536,15 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         // One measure of the camera's motion for all the objects in view.
         let config = tracker_config(t);
         let mut ego = CameraMotion::new(config.ego_points);
+        let mut camera: Option<Sim3> = None;
         for i in 0..b.frames {
             let f = if i == 0 { first.clone() } else { seq.frame(i)? };
             let t0 = Instant::now();
-            let motion = if config.ego_motion {
+            let motion = if b.exact_camera_motion {
+                let now = f.world_to_camera;
+                let before = camera.replace(now).unwrap_or(now);
+                now.compose(&before.inverse())
+            } else if config.ego_motion {
                 ego.update(&f.frame)
             } else {
                 Sim3::identity()
@@ -610,7 +617,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
     ];
     println!(
         "tracking benchmark: {} sequences of {} frames from seed {}, features {label}, masks {}, \
-         per-frame estimator and trivial baseline on every {} frame(s); tracker: {:?}",
+         per-frame estimator and trivial baseline on every {} frame(s); camera motion {}; tracker: {:?}",
         b.sequences,
         b.frames,
         b.seed,
@@ -619,6 +626,13 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
             MaskUse::All => "every frame",
         },
         b.baseline_every,
+        if b.exact_camera_motion {
+            "exact (oracle)"
+        } else if tracker_config(t).ego_motion {
+            "measured from the depth"
+        } else {
+            "not used"
+        },
         tracker_config(t)
     );
     println!(
