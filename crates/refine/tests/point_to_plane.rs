@@ -133,13 +133,32 @@ fn too_few_points_is_a_typed_error() {
     assert!(e.to_string().contains("at least 6"), "{e}");
 }
 
+/// The depth points of `mesh` at `gt` as a fit target, and the same points
+/// with normals towards the camera, in the object frame: a seen surface.
+fn seen_from(mesh: &Mesh, gt: &Sim3) -> (RefineTarget, SurfaceSamples) {
+    use universal6d_features3d::{PointIndex, estimate_normals};
+    let first = target_of(mesh, gt);
+    let normals = estimate_normals(
+        &first.points,
+        &PointIndex::new(&first.points),
+        10,
+        &nalgebra::Point3::origin(),
+    );
+    let inv = gt.inverse();
+    let cloud = SurfaceSamples {
+        points: first.points.iter().map(|p| inv.apply(p)).collect(),
+        normals: normals.iter().map(|n| gt.rotation.inverse() * n).collect(),
+        triangles: Vec::new(),
+    };
+    (first, cloud)
+}
+
 /// A seen surface (points with normals towards the camera that saw them,
 /// `Visibility::Facing`) as the model: the depth of a second view, 4
 /// degrees round the object, fits back onto it from a start 2 degrees and
 /// 4 mm off, every category.
 #[test]
 fn a_seen_surface_is_a_model_too() {
-    use universal6d_features3d::{PointIndex, estimate_normals};
     for category in Category::nocs() {
         let mesh = reference_instance(&category, 2).unwrap();
         let gt = Sim3::new(
@@ -149,19 +168,7 @@ fn a_seen_surface_is_a_model_too() {
         )
         .unwrap();
         // The cloud, from the first view, in the object frame.
-        let first = target_of(&mesh, &gt);
-        let normals = estimate_normals(
-            &first.points,
-            &PointIndex::new(&first.points),
-            10,
-            &nalgebra::Point3::origin(),
-        );
-        let inv = gt.inverse();
-        let cloud = SurfaceSamples {
-            points: first.points.iter().map(|p| inv.apply(p)).collect(),
-            normals: normals.iter().map(|n| gt.rotation.inverse() * n).collect(),
-            triangles: Vec::new(),
-        };
+        let (_, cloud) = seen_from(&mesh, &gt);
         // The second view: the object turned by 4 degrees about its up axis.
         let turned = Sim3 {
             rotation: gt.rotation
@@ -195,7 +202,6 @@ fn a_seen_surface_is_a_model_too() {
 /// surface stay within reach of it: the reach does not help there.)
 #[test]
 fn pairs_beyond_the_reach_do_not_pull_the_fit() {
-    use universal6d_features3d::{PointIndex, estimate_normals};
     use universal6d_refine::icp_point_to_plane_within;
     let mesh = reference_instance(&Category::Laptop, 2).unwrap();
     // A surface the size of a table top, 2.5 m away.
@@ -205,19 +211,7 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
         1.5,
     )
     .unwrap();
-    let first = target_of(&mesh, &gt);
-    let normals = estimate_normals(
-        &first.points,
-        &PointIndex::new(&first.points),
-        10,
-        &nalgebra::Point3::origin(),
-    );
-    let inv = gt.inverse();
-    let cloud = SurfaceSamples {
-        points: first.points.iter().map(|p| inv.apply(p)).collect(),
-        normals: normals.iter().map(|n| gt.rotation.inverse() * n).collect(),
-        triangles: Vec::new(),
-    };
+    let (first, cloud) = seen_from(&mesh, &gt);
     let mut target = first.clone();
     let n = target.points.len();
     for p in target.points.iter_mut().take(n / 4) {
