@@ -42,7 +42,8 @@
 //!
 //! 6. tracking over a sequence ([`Tracker`]; the paper only proposes it):
 //!    a full estimate on the first frame, then each frame warm-started
-//!    from the previous pose with a rigid point-to-plane ICP on the depth
+//!    from the previous pose, moved with the camera's measured motion
+//!    ([`CameraMotion`]), with a rigid point-to-plane ICP on the depth
 //!    near the object — no feature forward — and a depth-agreement check
 //!    that starts again from scratch when the object is lost. Later frames
 //!    need no mask.

@@ -1,7 +1,9 @@
 //! Tracking over RGB-D sequences (the paper proposes it, section 5, but
 //! gives no method): the first frame gets a full estimate; later frames
-//! start from the previous pose and fit it to the depth with a short rigid
-//! ICP — no feature forward while the object is still found. The shape and
+//! start from the previous pose, moved with the camera's own motion
+//! ([`CameraMotion`]: the whole depth image fitted to the last one), and fit
+//! it to the depth with a short rigid ICP — no feature forward while the
+//! object is still found. The shape and
 //! scale of the first frames are kept. A check of the fitted pose against
 //! the depth (a rendered surface in front of the observed one contradicts
 //! it; one behind it is occluded) decides when to start again from scratch.
