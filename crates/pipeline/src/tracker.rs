@@ -637,6 +637,9 @@ impl Tracker {
         self.last = Some((pose, mask));
         self.velocity = Sim3::identity();
         self.frames = 1;
+        // The frame of that pose was not seen here: the next frame's
+        // motion is not measured against an older one.
+        self.ego.reset();
     }
 
     /// Forgets the object: the next frame gets a full estimate.
