@@ -184,9 +184,9 @@ struct BenchTrackingArgs {
     /// Masks given to the tracker after the first frame.
     #[arg(long, value_enum, default_value_t = track::MaskUse::First)]
     masks: track::MaskUse,
-    /// Give the tracker the exact camera motion of the generated sequence
-    /// (an oracle ablation for `--ego-motion`: it separates the idea from
-    /// the accuracy of the motion measured from the depth).
+    /// Give the trackers the exact camera motion of the generated sequence
+    /// instead of the one measured from the depth (an oracle: it separates
+    /// the idea from the accuracy of the measured motion).
     #[arg(long)]
     exact_camera_motion: bool,
     /// Write the first sequence's strip picture (every 10th frame, truth and tracker) here.
