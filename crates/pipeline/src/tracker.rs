@@ -16,6 +16,7 @@ use universal6d_core::{DepthImage, Mask, Mesh, RgbdFrame, Sim3};
 use universal6d_features3d::{PointIndex, estimate_normals};
 use universal6d_refine::{
     RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane, icp_point_to_plane_within,
+    target_normals,
 };
 
 use crate::estimator::ms;
@@ -255,12 +256,12 @@ impl Fitted {
     }
 }
 
-/// `motion` (a rigid camera-frame motion over one frame), or the identity
-/// when it is more than an object moves between frames (10 degrees, half
-/// its size `size`): a bad fit must not be extrapolated.
-fn plausible_motion(motion: &Sim3, size: f64) -> Sim3 {
+/// `motion` (a rigid motion over one frame) as a rigid motion, or the
+/// identity when it turns more than `max_deg` or shifts more than `max_m`:
+/// a bad fit must not be extrapolated or thrown onto every pose.
+fn plausible(motion: &Sim3, max_deg: f64, max_m: f64) -> Sim3 {
     let turn = motion.rotation_angle_rad(&Sim3::identity());
-    if turn <= 10f64.to_radians() && motion.translation.norm() <= 0.5 * size {
+    if turn <= max_deg.to_radians() && motion.translation.norm() <= max_m {
         Sim3 {
             scale: 1.0,
             ..*motion
@@ -291,21 +292,6 @@ const EGO_MAX_JUMPS: usize = 10;
 /// count: the fit starts from the last motion, and a camera moving smoothly
 /// brings the still scene within it; an occluder passing does not.
 const EGO_REACH_M: f64 = 0.03;
-
-/// `motion` (the camera's, over one frame), or the identity when it is
-/// more than a hand-held or robot camera moves between frames (15 degrees,
-/// 30 cm): a failed fit must not throw every pose off.
-fn plausible_camera_motion(motion: &Sim3) -> Sim3 {
-    let turn = motion.rotation_angle_rad(&Sim3::identity());
-    if turn <= 15f64.to_radians() && motion.translation.norm() <= 0.3 {
-        Sim3 {
-            scale: 1.0,
-            ..*motion
-        }
-    } else {
-        Sim3::identity()
-    }
-}
 
 /// Half of a rigid motion: half the rotation angle about the same axis,
 /// half the translation.
@@ -484,6 +470,9 @@ impl CameraMotion {
             self.reset();
             return Sim3::identity();
         };
+        // This frame's normals: the fit's target normals now, the model's
+        // next frame.
+        let normals = target_normals(&target);
         let motion = match &self.last {
             // From the last motion: the camera moves smoothly.
             Some((last, before)) if target.points.len() >= 100 => {
@@ -492,10 +481,13 @@ impl CameraMotion {
                     Visibility::Facing,
                     before,
                     &target,
+                    &normals,
                     EGO_ROUNDS,
                     EGO_REACH_M,
                 ) {
-                    Ok((m, _)) if finite(&m) => plausible_camera_motion(&m),
+                    // More than a hand-held or robot camera moves between
+                    // frames: a failed fit.
+                    Ok((m, _)) if finite(&m) => plausible(&m, 15.0, 0.3),
                     _ => Sim3::identity(),
                 }
             }
@@ -520,12 +512,6 @@ impl CameraMotion {
                 motion
             }
         };
-        let normals = estimate_normals(
-            &target.points,
-            &PointIndex::new(&target.points),
-            10,
-            &Point3::origin(),
-        );
         let here = SurfaceSamples {
             points: target.points,
             normals,
@@ -868,7 +854,9 @@ impl Tracker {
             self.cloud.add(&f.points, &f.normals, &pose);
             if cfg.constant_velocity {
                 let moved = camera_motion.compose(&last);
-                self.velocity = plausible_motion(&pose.compose(&moved.inverse()), pose.scale);
+                // More than an object moves between frames (10 degrees,
+                // half its size).
+                self.velocity = plausible(&pose.compose(&moved.inverse()), 10.0, 0.5 * pose.scale);
             }
             self.last = Some((pose, seen.clone()));
             self.retry_in = 0;

@@ -437,21 +437,50 @@ pub fn icp_point_to_plane(
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
-    icp_point_to_plane_within(samples, visibility, from, target, iterations, f64::INFINITY)
+    // Too few points: the fit says so before any normal is estimated.
+    let normals = if target.points.len() < 6 {
+        Vec::new()
+    } else {
+        target_normals(target)
+    };
+    icp_point_to_plane_within(
+        samples,
+        visibility,
+        from,
+        target,
+        &normals,
+        iterations,
+        f64::INFINITY,
+    )
 }
 
-/// [`icp_point_to_plane`], where a pair farther apart than `reach_m`
+/// Normals of the target points (10 neighbours, towards the camera), as
+/// [`icp_point_to_plane`] estimates them.
+pub fn target_normals(target: &RefineTarget) -> Vec<nalgebra::Vector3<f64>> {
+    universal6d_features3d::estimate_normals(
+        &target.points,
+        &PointIndex::new(&target.points),
+        10,
+        &Point3::origin(),
+    )
+}
+
+/// [`icp_point_to_plane`] with the target's normals given (one per target
+/// point, as [`target_normals`] estimates them; a caller that needs them
+/// too computes them once), where a pair farther apart than `reach_m`
 /// (camera units) never counts, whatever the median: for a start known to
 /// be close (the camera's motion from the last one), so that a surface that
 /// moved on its own (an occluder passing) does not pull the fit.
 ///
 /// # Errors
-/// As [`icp_point_to_plane`].
+/// As [`icp_point_to_plane`]; [`RefineError::NoTarget`] when the normals
+/// do not match the target points.
 pub fn icp_point_to_plane_within(
     samples: &SurfaceSamples,
     visibility: Visibility<'_>,
     from: &Sim3,
     target: &RefineTarget,
+    target_normals: &[nalgebra::Vector3<f64>],
     iterations: usize,
     reach_m: f64,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
@@ -461,6 +490,13 @@ pub fn icp_point_to_plane_within(
         return Err(RefineError::NoTarget(
             "point-to-plane ICP needs at least 6 target points".into(),
         ));
+    }
+    if target_normals.len() != target.points.len() {
+        return Err(RefineError::NoTarget(format!(
+            "{} target normals for {} target points: estimate them with target_normals",
+            target_normals.len(),
+            target.points.len()
+        )));
     }
     // Visibility at 4 times the crop's resolution, so that small triangles
     // own their pixels.
@@ -479,12 +515,6 @@ pub fn icp_point_to_plane_within(
         Visibility::Facing => samples_diagonal(&samples.points),
     };
     let size = from.scale * extent.max(1e-12);
-    let target_normals = universal6d_features3d::estimate_normals(
-        &target.points,
-        &PointIndex::new(&target.points),
-        10,
-        &Point3::origin(),
-    );
     let mut pose = *from;
     let mut losses = Vec::with_capacity(iterations);
     for round in 0..iterations {
@@ -529,7 +559,7 @@ pub fn icp_point_to_plane_within(
         let mut pairs: Vec<Pair> = target
             .points
             .iter()
-            .zip(&target_normals)
+            .zip(target_normals)
             .filter_map(|(p, tn)| {
                 let j = index
                     .nearest(p, 6)

@@ -202,7 +202,7 @@ fn a_seen_surface_is_a_model_too() {
 /// surface stay within reach of it: the reach does not help there.)
 #[test]
 fn pairs_beyond_the_reach_do_not_pull_the_fit() {
-    use universal6d_refine::icp_point_to_plane_within;
+    use universal6d_refine::{icp_point_to_plane_within, target_normals};
     let mesh = reference_instance(&Category::Laptop, 2).unwrap();
     // A surface the size of a table top, 2.5 m away.
     let gt = Sim3::new(
@@ -219,8 +219,16 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
     }
     let moved = |p: &Sim3| (p.translation - gt.translation).norm() + p.rotation_angle_rad(&gt);
     let (free, _) = icp_point_to_plane(&cloud, Visibility::Facing, &gt, &target, 10).unwrap();
-    let (bounded, _) =
-        icp_point_to_plane_within(&cloud, Visibility::Facing, &gt, &target, 10, 0.02).unwrap();
+    let (bounded, _) = icp_point_to_plane_within(
+        &cloud,
+        Visibility::Facing,
+        &gt,
+        &target,
+        &target_normals(&target),
+        10,
+        0.02,
+    )
+    .unwrap();
     // Measured: 0.076 (metres plus radians) against 3e-16.
     assert!(moved(&free) > 0.01, "{}", moved(&free));
     assert!(moved(&bounded) < 1e-6, "{}", moved(&bounded));
