@@ -192,6 +192,10 @@ struct BenchTrackingArgs {
     /// Write the first sequence's strip picture (every 10th frame, truth and tracker) here.
     #[arg(long)]
     strip: Option<PathBuf>,
+    /// Also list every track: its errors at the 10th and the last frame,
+    /// its re-initialisations and its hidden and lost frames.
+    #[arg(long)]
+    per_track: bool,
     #[command(flatten)]
     tracker: TrackerArgs,
     #[command(flatten)]
@@ -492,6 +496,26 @@ enum BenchCommand {
     /// and the trivial baseline (accuracy per frame, errors, jitter,
     /// re-initialisations, drift, time per frame).
     Tracking(BenchTrackingArgs),
+    /// Generated sequences: the camera's motion measured from the depth
+    /// (what the tracker follows) against the exact one, per sequence. No
+    /// feature network runs.
+    CameraMotion(BenchCameraMotionArgs),
+}
+
+#[derive(Debug, Args)]
+struct BenchCameraMotionArgs {
+    /// Seed of the first sequence.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Sequences.
+    #[arg(long, default_value_t = 20)]
+    sequences: u64,
+    /// Frames per sequence (10 per second).
+    #[arg(long, default_value_t = 100)]
+    frames: usize,
+    /// Depth points of each frame the motion is fitted to.
+    #[arg(long, default_value_t = 3000)]
+    points: usize,
 }
 
 #[derive(Debug, Args)]
@@ -609,10 +633,14 @@ fn main() -> ExitCode {
                 exact_camera_motion: a.exact_camera_motion,
                 masks: a.masks,
                 strip: a.strip,
+                per_track: a.per_track,
             },
             &a.tracker,
             &a.method,
         ),
+        Command::Bench(BenchCommand::CameraMotion(a)) => {
+            track::bench_camera_motion(a.seed, a.sequences, a.frames, a.points)
+        }
         Command::Models(ModelsCommand::Fetch(d)) => models::fetch(d.dir),
         Command::Models(ModelsCommand::Status(d)) => models::status(d.dir),
         Command::Models(ModelsCommand::Inspect { model }) => models::inspect(&model),

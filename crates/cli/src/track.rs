@@ -7,6 +7,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use clap::ValueEnum;
+use nalgebra::Point3;
 use serde::Serialize;
 use universal6d_core::io::{save_depth, save_gray, save_rgb};
 use universal6d_core::{Category, Image, Intrinsics, RgbImage, Sim3};
@@ -440,6 +441,8 @@ pub struct BenchTracking {
     pub masks: MaskUse,
     /// Strip picture of the first sequence, when given.
     pub strip: Option<PathBuf>,
+    /// List every track.
+    pub per_track: bool,
 }
 
 /// Per-frame errors of one method on one object.
@@ -449,6 +452,11 @@ struct Series {
     frames: Vec<Option<ObjectResult>>,
     reinitialisations: usize,
     ms: Vec<f64>,
+    /// Frames the tracker reported the object hidden, and lost.
+    hidden: usize,
+    lost: usize,
+    /// The first frame it started again from scratch.
+    first_reinit: Option<usize>,
 }
 
 impl Series {
@@ -459,6 +467,9 @@ impl Series {
             frames: vec![None; frames],
             reinitialisations: 0,
             ms: Vec::new(),
+            hidden: 0,
+            lost: 0,
+            first_reinit: None,
         }
     }
 
@@ -514,6 +525,10 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
     let mut tracked: Vec<Track> = Vec::new();
     let mut scratch: Vec<Track> = Vec::new();
     let mut trivial: Vec<Track> = Vec::new();
+    // Per tracked track: its sequence, hidden and lost frames, first restart.
+    let mut listing: Vec<(u64, usize, usize, Option<usize>)> = Vec::new();
+    // Per sequence: the error of the camera motion the trackers were given.
+    let mut motion_lines: Vec<String> = Vec::new();
     let progress = Progress::new(b.sequences as usize * b.frames);
     let mut tiles = Vec::new();
     let wall = Instant::now();
@@ -537,13 +552,15 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         let config = tracker_config(t);
         let mut ego = CameraMotion::new(config.ego_points);
         let mut camera: Option<Sim3> = None;
+        let mut motion_errors = MotionErrors::default();
         for i in 0..b.frames {
             let f = if i == 0 { first.clone() } else { seq.frame(i)? };
             let t0 = Instant::now();
+            let now = f.world_to_camera;
+            let before = camera.replace(now).unwrap_or(now);
+            let exact = now.compose(&before.inverse());
             let motion = if b.exact_camera_motion {
-                let now = f.world_to_camera;
-                let before = camera.replace(now).unwrap_or(now);
-                now.compose(&before.inverse())
+                exact
             } else if config.ego_motion {
                 ego.update(&f.frame)
             } else {
@@ -551,6 +568,11 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
             };
             // Shared by the objects: each frame's time carries its share.
             let motion_ms = t0.elapsed().as_secs_f64() * 1e3 / objects.len().max(1) as f64;
+            if i > 0 {
+                // Where the motion carries the objects seen in the last
+                // frame, against where the exact motion does.
+                motion_errors.add(i, &motion, &exact, &moved_centres(&f, &before));
+            }
             let mut boxes = Vec::new();
             for (id, category, tracker, r, tr, sc, tv) in &mut objects {
                 let gt = f.objects.iter().find(|o| &o.id == id);
@@ -562,6 +584,14 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
                 let s = tracker.track_moved(&f.frame, mask, &motion)?;
                 tr.ms.push(t0.elapsed().as_secs_f64() * 1e3 + motion_ms);
                 tr.reinitialisations = s.reinitialisations;
+                match s.status {
+                    TrackStatus::Hidden => tr.hidden += 1,
+                    TrackStatus::Lost => tr.lost += 1,
+                    TrackStatus::Reinitialised => {
+                        tr.first_reinit.get_or_insert(i);
+                    }
+                    _ => {}
+                }
                 let Some(gt) = gt else { continue };
                 let mut truth = ObjectPose::new(category.clone(), gt.pose, gt.extents);
                 truth.handle_visible = gt.handle_visible;
@@ -596,7 +626,9 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
             }
             progress.tick(q * b.frames + i + 1, &format!("sequence {seed} frame {i}"));
         }
+        motion_lines.push(format!("| {seed} | {} |", motion_errors.cells()));
         for (_, _, _, _, tr, sc, tv) in objects {
+            listing.push((seed, tr.hidden, tr.lost, tr.first_reinit));
             tracked.push(tr.into_track());
             scratch.push(sc.into_track());
             trivial.push(tv.into_track());
@@ -670,6 +702,13 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         wall.elapsed().as_secs_f64(),
         peak_rss_mb().map_or(String::new(), |r| format!("; peak RSS {r:.0} MB"))
     );
+    if b.per_track {
+        println!("\n{}", track_listing(&tracked, &listing));
+        println!(
+            "camera motion given to the trackers against the exact one:\n\n{}",
+            motion_table(&motion_lines)
+        );
+    }
     if let Some(p) = &b.strip {
         println!(
             "strip of sequence {} (every 10th frame; red truth, green tracked, amber re-initialised, grey hidden/lost): {}",
@@ -678,6 +717,164 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         );
     }
     Ok(())
+}
+
+/// The table of [`MotionErrors::cells`] lines.
+fn motion_table(lines: &[String]) -> String {
+    format!(
+        "turn error (degrees), and how far the motion moves the objects' centres from where the exact motion \
+         does (cm), per frame\n\n\
+         | sequence | mean° | worst° | mean cm | worst cm | worst frame | frames over 1° or 1 cm |\n\
+         |---|---|---|---|---|---|---|\n{}",
+        lines.join("\n")
+    )
+}
+
+/// `universal6d bench camera-motion`: [`CameraMotion`] over generated
+/// sequences against their exact motion.
+pub fn bench_camera_motion(
+    seed: u64,
+    sequences: u64,
+    frames: usize,
+    points: usize,
+) -> Result<(), CliError> {
+    if sequences == 0 || frames < 2 {
+        return Err(CliError(
+            "--sequences must be at least 1 and --frames at least 2".into(),
+        ));
+    }
+    let mut cfg = SequenceConfig::default();
+    cfg.frames = frames;
+    let progress = Progress::new(sequences as usize * frames);
+    let wall = Instant::now();
+    let mut lines = Vec::new();
+    let mut all = MotionErrors::default();
+    let mut fit_ms = 0.0;
+    for (q, s) in (seed..seed.saturating_add(sequences)).enumerate() {
+        let seq = Sequence::new(s, &cfg)?;
+        let mut ego = CameraMotion::new(points);
+        let mut errors = MotionErrors::default();
+        let mut before: Option<Sim3> = None;
+        for i in 0..frames {
+            let f = seq.frame(i)?;
+            let t = Instant::now();
+            let motion = ego.update(&f.frame);
+            fit_ms += t.elapsed().as_secs_f64() * 1e3;
+            let now = f.world_to_camera;
+            if let Some(b) = before {
+                let centres = moved_centres(&f, &b);
+                errors.add(i, &motion, &now.compose(&b.inverse()), &centres);
+            }
+            before = Some(now);
+            progress.tick(q * frames + i + 1, &format!("sequence {s} frame {i}"));
+        }
+        lines.push(format!("| {s} | {} |", errors.cells()));
+        let over: Vec<String> = errors
+            .frames
+            .iter()
+            .filter(|f| f.1 > 1.0 || f.2 > 1.0)
+            .map(|f| format!("{} ({:.2}°, {:.1} cm)", f.0, f.1, f.2))
+            .collect();
+        if !over.is_empty() {
+            eprintln!("sequence {s}, frames over 1° or 1 cm: {}", over.join(", "));
+        }
+        all.frames.extend(errors.frames);
+    }
+    lines.push(format!("| all | {} |", all.cells()));
+    println!(
+        "camera motion ({points} depth points a frame) over {sequences} sequences of {frames} frames from seed {seed}: {}",
+        motion_table(&lines)
+    );
+    println!(
+        "{:.1} ms per fit; wall {:.0} s",
+        fit_ms / (sequences as f64 * frames as f64),
+        wall.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// The centres of `f`'s objects in the camera of the frame before (whose
+/// world-to-camera is `before`).
+fn moved_centres(f: &universal6d_synth::SequenceFrame, before: &Sim3) -> Vec<Point3<f64>> {
+    f.objects
+        .iter()
+        .map(|o| {
+            before.apply(
+                &f.world_to_camera
+                    .inverse()
+                    .apply(&Point3::from(o.pose.translation)),
+            )
+        })
+        .collect()
+}
+
+/// Errors of a sequence's camera motion against the exact one.
+#[derive(Default)]
+struct MotionErrors {
+    /// Per frame: the turn error (degrees) and the mean distance (cm)
+    /// between where the two motions carry the objects.
+    frames: Vec<(usize, f64, f64)>,
+}
+
+impl MotionErrors {
+    fn add(&mut self, frame: usize, motion: &Sim3, exact: &Sim3, centres: &[Point3<f64>]) {
+        let cm = centres
+            .iter()
+            .map(|c| (motion.apply(c) - exact.apply(c)).norm() * 100.0)
+            .sum::<f64>()
+            / centres.len().max(1) as f64;
+        self.frames
+            .push((frame, motion.rotation_angle_deg(exact), cm));
+    }
+
+    fn cells(&self) -> String {
+        let n = self.frames.len().max(1) as f64;
+        let mean = |k: fn(&(usize, f64, f64)) -> f64| self.frames.iter().map(k).sum::<f64>() / n;
+        let worst = self
+            .frames
+            .iter()
+            .max_by(|a, b| (a.1 + a.2).total_cmp(&(b.1 + b.2)));
+        let over = self
+            .frames
+            .iter()
+            .filter(|f| f.1 > 1.0 || f.2 > 1.0)
+            .count();
+        format!(
+            "{:.2} | {:.2} | {:.2} | {:.2} | {} | {over}",
+            mean(|f| f.1),
+            self.frames.iter().map(|f| f.1).fold(0.0, f64::max),
+            mean(|f| f.2),
+            self.frames.iter().map(|f| f.2).fold(0.0, f64::max),
+            worst.map_or(String::new(), |w| w.0.to_string()),
+        )
+    }
+}
+
+/// One line per tracked track: its sequence, id and category, its errors
+/// at the 10th and the last frame (the drift check), re-initialisations
+/// (and the first one's frame), hidden and lost frames.
+fn track_listing(tracks: &[Track], listing: &[(u64, usize, usize, Option<usize>)]) -> String {
+    let mut s = String::from(
+        "| sequence | object | category | rot° @10 | cm @10 | rot° last | cm last | drifted | re-inits (first) | hidden | lost |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (t, (seed, hidden, lost, first)) in tracks.iter().zip(listing) {
+        let (early, late, drifted) =
+            t.drift()
+                .map_or(("|".to_string(), "|".to_string(), ""), |d| {
+                    (
+                        format!("{:.1} | {:.1}", d.early.0, d.early.1),
+                        format!("{:.1} | {:.1}", d.late.0, d.late.1),
+                        if d.drifted { "yes" } else { "no" },
+                    )
+                });
+        let first = first.map_or(String::new(), |f| format!(" ({f})"));
+        s += &format!(
+            "| {seed} | {} | {} | {early} | {late} | {drifted} | {}{first} | {hidden} | {lost} |\n",
+            t.id, t.category, t.reinitialisations
+        );
+    }
+    s
 }
 
 #[cfg(test)]

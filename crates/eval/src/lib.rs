@@ -78,7 +78,8 @@ pub use perturb::{Perturbation, Perturbed, parse_perturbations};
 pub use pickle::{PickleObject, load_gt_pickle};
 pub use shard::Shard;
 pub use tracking::{
-    DRIFT_EARLY, DRIFT_SLACK, SequenceDir, TRACKING_COLUMNS, Track, TrackingRow, TrackingTable,
+    DRIFT_EARLY, DRIFT_SLACK, Drift, SequenceDir, TRACKING_COLUMNS, Track, TrackingRow,
+    TrackingTable,
 };
 
 use std::path::PathBuf;

@@ -36,6 +36,57 @@ pub const DRIFT_EARLY: usize = 9;
 /// drift — about the noise of a tracked pose, half the 5°2cm bin.
 pub const DRIFT_SLACK: (f64, f64) = (2.0, 1.0);
 
+/// The drift check of one track: its errors near the 10th frame and near
+/// the last.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct Drift {
+    /// Rotation (degrees) and translation (centimetres) error near the
+    /// 10th frame ([`DRIFT_EARLY`]).
+    pub early: (f64, f64),
+    /// The same near the last frame.
+    pub late: (f64, f64),
+    /// Whether the late error exceeds the early one by more than
+    /// [`DRIFT_SLACK`] in rotation or translation.
+    pub drifted: bool,
+}
+
+impl Track {
+    /// The drift check; `None` when the track is not longer than 10 frames
+    /// or has no result within 5 frames of the 10th or of the last.
+    ///
+    /// ```
+    /// use universal6d_core::{Category, Sim3};
+    /// use universal6d_eval::{IouMode, ObjectPose, ObjectResult, Track};
+    ///
+    /// let gt = ObjectPose::new(Category::Bowl, Sim3::identity(), nalgebra::Vector3::repeat(0.2));
+    /// let mut off = gt.clone();
+    /// off.pose.translation.x = 0.03;
+    /// let exact = ObjectResult::new(&gt, &gt, IouMode::Corrected);
+    /// let shifted = ObjectResult::new(&gt, &off, IouMode::Corrected);
+    /// let mut frames = vec![Some(exact); 12];
+    /// frames[11] = Some(shifted);
+    /// let track = Track { id: "b".into(), category: Category::Bowl, frames, reinitialisations: 0, ms: vec![] };
+    /// let d = track.drift().unwrap();
+    /// assert_eq!(d.early, (0.0, 0.0));
+    /// assert!((d.late.1 - 3.0).abs() < 1e-9);
+    /// assert!(d.drifted);
+    /// ```
+    pub fn drift(&self) -> Option<Drift> {
+        if self.frames.len() <= DRIFT_EARLY + 1 {
+            return None;
+        }
+        let early = near(&self.frames, DRIFT_EARLY)?;
+        let late = near(&self.frames, self.frames.len() - 1)?;
+        Some(Drift {
+            early: (early.rot_deg, early.trans_cm),
+            late: (late.rot_deg, late.trans_cm),
+            drifted: !(late.rot_deg <= early.rot_deg + DRIFT_SLACK.0
+                && late.trans_cm <= early.trans_cm + DRIFT_SLACK.1),
+        })
+    }
+}
+
 /// A row of the tracking table: one category, or the mean of categories.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
@@ -117,17 +168,9 @@ impl TrackingRow {
                     .collect::<Vec<_>>()
             })
             .collect();
-        let drift: Vec<bool> = tracks
+        let kept: Vec<bool> = tracks
             .iter()
-            .filter(|t| t.frames.len() > DRIFT_EARLY + 1)
-            .filter_map(|t| {
-                let early = near(&t.frames, DRIFT_EARLY)?;
-                let late = near(&t.frames, t.frames.len() - 1)?;
-                Some(
-                    late.rot_deg <= early.rot_deg + DRIFT_SLACK.0
-                        && late.trans_cm <= early.trans_cm + DRIFT_SLACK.1,
-                )
-            })
+            .filter_map(|t| t.drift().map(|d| !d.drifted))
             .collect();
         Self {
             tracks: tracks.len(),
@@ -142,8 +185,8 @@ impl TrackingRow {
                 mean(steps.iter().map(|s| s.1)),
             ),
             reinitialisations: tracks.iter().map(|t| t.reinitialisations).sum(),
-            no_drift_pct: (!drift.is_empty())
-                .then(|| 100.0 * drift.iter().filter(|d| **d).count() as f64 / drift.len() as f64),
+            no_drift_pct: (!kept.is_empty())
+                .then(|| 100.0 * kept.iter().filter(|k| **k).count() as f64 / kept.len() as f64),
             ms_per_frame: mean(tracks.iter().flat_map(|t| t.ms.iter().copied())),
         }
     }
@@ -383,16 +426,31 @@ mod tests {
             frames,
             ..a.clone()
         };
-        let t = TrackingTable::new(&[a, b]);
+        // A steady track (a kept share of 2 in 3 tells "kept" from
+        // "drifted"), of another category.
+        let c = Track {
+            id: "c".into(),
+            category: Category::Can,
+            frames: vec![Some(result(2.0, 1.0)); 12],
+            reinitialisations: 0,
+            ms: vec![2.0; 12],
+        };
+        assert!(!a.drift().unwrap().drifted);
+        assert!(b.drift().unwrap().drifted);
+        assert_eq!(b.drift().unwrap().late, (6.0, 0.5));
+        let t = TrackingTable::new(&[a, b, c]);
         let row = &t.per_category["camera"];
         assert_eq!((row.tracks, row.frames, row.reinitialisations), (2, 24, 1));
         assert_eq!(row.no_drift_pct, Some(50.0));
+        assert_eq!(t.per_category["can"].no_drift_pct, Some(100.0));
+        // The mean of the categories' shares.
+        assert_eq!(t.mean.no_drift_pct, Some(75.0));
         // Jitter: 10 steps of 2 degrees, then 1 -> 4 (a) and 1 -> 6 (b).
         assert!((row.jitter.0 - (20.0 + 3.0 + 20.0 + 5.0) / 22.0).abs() < 1e-12);
         assert_eq!(row.jitter.1, 0.0);
         // 5°2cm: every frame but b's last.
         assert!((row.accuracy[2] - 100.0 * 23.0 / 24.0).abs() < 1e-9);
-        assert_eq!(t.mean.accuracy, row.accuracy);
+        assert_eq!(t.per_category["can"].accuracy[2], 100.0);
     }
 
     #[test]
