@@ -87,6 +87,7 @@
 //! ```
 
 mod backend;
+mod camera_motion;
 mod compare;
 mod cost;
 mod estimator;
@@ -95,6 +96,7 @@ mod tracker;
 
 pub use backend::{Backend, ChosenBackend, DINOV2_BLOCK, DINOV2_INPUT, choose_backend, dinov2};
 
+pub use camera_motion::CameraMotion;
 pub use compare::CompareScore;
 pub use cost::{ForwardUnit, STAGES, UNIT_INPUT_PX, stage_ms};
 pub use estimator::{
@@ -103,7 +105,7 @@ pub use estimator::{
     reference_warnings, upright_roll,
 };
 pub use refinement::{AlignSource, RefinementDiagnostics, RefinementSetup};
-pub use tracker::{CameraMotion, TrackState, TrackStatus, TrackTimings, Tracker, TrackerConfig};
+pub use tracker::{TrackState, TrackStatus, TrackTimings, Tracker, TrackerConfig};
 pub use universal6d_refine::{
     LossWeights, PoseRefiner, RefineConfig, Refiner, SILHOUETTE_TRIANGLES, ScaledIcp,
 };

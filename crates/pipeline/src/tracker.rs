@@ -14,13 +14,10 @@ use std::time::Instant;
 use nalgebra::{Point3, Vector3};
 use universal6d_core::{DepthImage, Mask, Mesh, RgbdFrame, Sim3};
 use universal6d_features3d::{PointIndex, estimate_normals};
-use universal6d_refine::{
-    RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane, icp_point_to_plane_within,
-    target_normals,
-};
+use universal6d_refine::{RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane};
 
 use crate::estimator::ms;
-use crate::{Estimator, PipelineError, PoseEstimate, ReferenceModel, Warning};
+use crate::{CameraMotion, Estimator, PipelineError, PoseEstimate, ReferenceModel, Warning};
 
 /// Settings of the [`Tracker`]. The defaults were set while developing on
 /// the synthetic sequences of the tests (seeds 11-13) and the first two
@@ -259,7 +256,7 @@ impl Fitted {
 /// `motion` (a rigid motion over one frame) as a rigid motion, or the
 /// identity when it turns more than `max_deg` or shifts more than `max_m`:
 /// a bad fit must not be extrapolated or thrown onto every pose.
-fn plausible(motion: &Sim3, max_deg: f64, max_m: f64) -> Sim3 {
+pub(crate) fn plausible(motion: &Sim3, max_deg: f64, max_m: f64) -> Sim3 {
     let turn = motion.rotation_angle_rad(&Sim3::identity());
     if turn <= max_deg.to_radians() && motion.translation.norm() <= max_m {
         Sim3 {
@@ -272,26 +269,11 @@ fn plausible(motion: &Sim3, max_deg: f64, max_m: f64) -> Sim3 {
 }
 
 /// Whether every entry of `p` is finite.
-fn finite(p: &Sim3) -> bool {
+pub(crate) fn finite(p: &Sim3) -> bool {
     p.scale.is_finite()
         && p.translation.iter().all(|v| v.is_finite())
         && p.rotation.matrix().iter().all(|v| v.is_finite())
 }
-
-/// ICP rounds of the camera's motion between frames.
-const EGO_ROUNDS: usize = 10;
-/// A camera-motion fit that differs from the last motion by more than
-/// this turn (degrees) or shift (metres) jumped.
-const EGO_JUMP_DEG: f64 = 1.0;
-/// See [`EGO_JUMP_DEG`].
-const EGO_JUMP_M: f64 = 0.01;
-/// Frames in a row a jumping fit gives way to the last motion; then it
-/// stands (the camera did change its motion).
-const EGO_MAX_JUMPS: usize = 10;
-/// Pairs of the camera-motion fit farther apart than this (metres) do not
-/// count: the fit starts from the last motion, and a camera moving smoothly
-/// brings the still scene within it; an occluder passing does not.
-const EGO_REACH_M: f64 = 0.03;
 
 /// Half of a rigid motion: half the rotation angle about the same axis,
 /// half the translation.
@@ -410,123 +392,6 @@ pub struct Tracker {
     reinitialisations: usize,
     /// The camera's motion between frames ([`TrackerConfig::ego_motion`]).
     ego: CameraMotion,
-}
-
-/// The camera's own motion between consecutive frames, measured by a rigid
-/// point-to-plane ICP of the frame's depth points against the last frame's
-/// (the scene mostly stands still; a moving object is trimmed as an
-/// outlier). One per camera: several [`Tracker`]s of the objects of one
-/// sequence can share it through [`Tracker::track_moved`].
-///
-/// ```
-/// use universal6d_pipeline::{CameraMotion, Sim3};
-/// use universal6d_synth::{Sequence, SequenceConfig};
-///
-/// let mut cfg = SequenceConfig::default();
-/// cfg.frames = 2;
-/// let seq = Sequence::new(2, &cfg).unwrap();
-/// let mut ego = CameraMotion::new(2000);
-/// // The first frame has nothing to move from.
-/// assert_eq!(ego.update(&seq.frame(0).unwrap().frame), Sim3::identity());
-/// let m = ego.update(&seq.frame(1).unwrap().frame);
-/// assert!(m.rotation_angle_deg(&Sim3::identity()) < 15.0);
-/// ```
-#[derive(Debug, Clone, Default)]
-pub struct CameraMotion {
-    points: usize,
-    /// The last frame's depth points with normals (camera frame), and the
-    /// motion measured into it.
-    last: Option<(SurfaceSamples, Sim3)>,
-    /// Frames in a row whose fit jumped away from the last motion.
-    jumps: usize,
-    /// Whether the last motion was fitted (not the first frame's identity).
-    fitted: bool,
-}
-
-impl CameraMotion {
-    /// Fitting `points` depth points of each frame (at least 100).
-    pub fn new(points: usize) -> Self {
-        Self {
-            points: points.max(100),
-            last: None,
-            jumps: 0,
-            fitted: false,
-        }
-    }
-
-    /// The camera's motion from the last frame into `frame` — a world
-    /// point seen at `x` then is seen at `motion.apply(x)` now — and
-    /// `frame` kept for the next call. The identity on the first frame, and
-    /// when the fit fails or moves more than a camera does between frames
-    /// (15 degrees, 30 cm). The camera moves smoothly: a fit that jumps
-    /// from the last motion (by more than 1 degree or 1 cm; an occluder
-    /// passing close in front pulls the whole-frame fit) gives way to the
-    /// last motion, for at most 10 frames in a row.
-    pub fn update(&mut self, frame: &RgbdFrame) -> Sim3 {
-        let (w, h) = frame.depth().size();
-        let Ok(target) =
-            RefineTarget::from_frame(frame, &Mask::filled(w, h, true), 64, self.points)
-        else {
-            self.reset();
-            return Sim3::identity();
-        };
-        // This frame's normals: the fit's target normals now, the model's
-        // next frame.
-        let normals = target_normals(&target);
-        let motion = match &self.last {
-            // From the last motion: the camera moves smoothly.
-            Some((last, before)) if target.points.len() >= 100 => {
-                match icp_point_to_plane_within(
-                    last,
-                    Visibility::Facing,
-                    before,
-                    &target,
-                    &normals,
-                    EGO_ROUNDS,
-                    EGO_REACH_M,
-                ) {
-                    // More than a hand-held or robot camera moves between
-                    // frames: a failed fit.
-                    Ok((m, _)) if finite(&m) => plausible(&m, 15.0, 0.3),
-                    _ => Sim3::identity(),
-                }
-            }
-            _ => Sim3::identity(),
-        };
-        // A camera moves smoothly: a fit that jumps from the last motion
-        // (an occluder passing close in front pulled it) gives way to the
-        // last motion, for at most EGO_MAX_JUMPS frames in a row.
-        let motion = match &self.last {
-            Some((_, before))
-                if self.fitted
-                    && self.jumps < EGO_MAX_JUMPS
-                    && (motion.rotation_angle_deg(before) > EGO_JUMP_DEG
-                        || (motion.translation - before.translation).norm() > EGO_JUMP_M) =>
-            {
-                self.jumps += 1;
-                *before
-            }
-            _ => {
-                self.jumps = 0;
-                self.fitted = self.last.is_some();
-                motion
-            }
-        };
-        let here = SurfaceSamples {
-            points: target.points,
-            normals,
-            triangles: Vec::new(),
-        };
-        self.last = Some((here, motion));
-        motion
-    }
-
-    /// Forgets the last frame.
-    pub fn reset(&mut self) {
-        self.last = None;
-        self.jumps = 0;
-        self.fitted = false;
-    }
 }
 
 /// Rendered pixels of the object that agree with the observed depth, that

@@ -207,12 +207,24 @@ fn the_camera_motion_is_measured_from_the_depth() {
 fn an_occluder_passing_close_in_front_does_not_throw_the_camera_motion() {
     // Sequence 1001 of 100 frames (the occluder's pass depends on the
     // length): the bar passes in front during frames 1-20.
-    let seq = Sequence::new(1001, &SequenceConfig::default()).unwrap();
+    let (worst, occluded) = worst_camera_motion(1001, 0..21);
+    assert!(occluded >= 15, "{occluded} frames with the bar");
+    // Worst frame 0.89 degrees and 7 mm at 0.8 m; without the smoothness
+    // gate the bar pulled the fit 4.2 degrees and 2.2 cm off.
+    assert!(worst.0 < 1.5 && worst.1 < 0.01, "worst {worst:?}");
+}
+
+/// The worst error of [`CameraMotion`] over `frames` of sequence `seed`
+/// (100-frame config) against the exact motion: the turn (degrees) and how
+/// far it moves a point 0.8 m in front of the camera (metres); and the
+/// frames with the occluder in view.
+fn worst_camera_motion(seed: u64, frames: std::ops::Range<usize>) -> ((f64, f64), usize) {
+    let seq = Sequence::new(seed, &SequenceConfig::default()).unwrap();
     let mut ego = CameraMotion::new(3000);
     let mut last: Option<Sim3> = None;
     let (mut worst, mut occluded) = ((0.0f64, 0.0f64), 0);
     let x = nalgebra::Point3::new(0.0, 0.0, 0.8);
-    for i in 0..21 {
+    for i in frames {
         let f = seq.frame(i).unwrap();
         let m = ego.update(&f.frame);
         if let Some(before) = last {
@@ -225,8 +237,30 @@ fn an_occluder_passing_close_in_front_does_not_throw_the_camera_motion() {
         }
         last = Some(f.world_to_camera);
     }
+    eprintln!("sequence {seed}: worst {worst:?}, {occluded} frames with the bar");
+    (worst, occluded)
+}
+
+#[test]
+fn the_camera_motion_holds_over_a_table_that_fills_the_view() {
+    // Sequence 1013 looks down on a table that fills the view, with four
+    // small objects: the table's points alone leave the slide along it and
+    // the turn about its normal free. Drawn evenly over the image, its
+    // points outnumbered the objects' sides, and the first fit was 3.7
+    // degrees off (held for 10 frames by the smoothness gate); drawn over
+    // the normals' directions as well, it is not.
+    let (worst, _) = worst_camera_motion(1013, 0..13);
+    assert!(worst.0 < 1.0 && worst.1 < 0.005, "worst {worst:?}");
+}
+
+#[test]
+fn an_occluder_passing_in_front_of_the_objects_is_left_out_of_the_camera_motion() {
+    // Sequence 1003: the bar passes in front of three of the objects during
+    // frames 60-80, where it pulled the whole-frame fit 1-3 cm off at the
+    // objects frame after frame (each within the smoothness gate of the
+    // last). Left out as a surface that moved in front on its own, it does
+    // not.
+    let (worst, occluded) = worst_camera_motion(1003, 55..86);
     assert!(occluded >= 15, "{occluded} frames with the bar");
-    // Worst frame 0.89 degrees and 7 mm at 0.8 m; without the smoothness
-    // gate the bar pulled the fit 4.2 degrees and 2.2 cm off.
-    assert!(worst.0 < 1.5 && worst.1 < 0.01, "worst {worst:?}");
+    assert!(worst.0 < 1.0 && worst.1 < 0.01, "worst {worst:?}");
 }
