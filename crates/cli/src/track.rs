@@ -457,6 +457,9 @@ struct Series {
     lost: usize,
     /// The first frame it started again from scratch.
     first_reinit: Option<usize>,
+    /// The depth agreement of the first frame's estimate, and the lowest
+    /// of the tracked frames'.
+    agreement: (f64, f64),
 }
 
 impl Series {
@@ -470,6 +473,7 @@ impl Series {
             hidden: 0,
             lost: 0,
             first_reinit: None,
+            agreement: (f64::NAN, f64::INFINITY),
         }
     }
 
@@ -525,8 +529,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
     let mut tracked: Vec<Track> = Vec::new();
     let mut scratch: Vec<Track> = Vec::new();
     let mut trivial: Vec<Track> = Vec::new();
-    // Per tracked track: its sequence, hidden and lost frames, first restart.
-    let mut listing: Vec<(u64, usize, usize, Option<usize>)> = Vec::new();
+    let mut listing: Vec<Listed> = Vec::new();
     // Per sequence: the error of the camera motion the trackers were given.
     let mut motion_lines: Vec<String> = Vec::new();
     let progress = Progress::new(b.sequences as usize * b.frames);
@@ -585,6 +588,8 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
                 tr.ms.push(t0.elapsed().as_secs_f64() * 1e3 + motion_ms);
                 tr.reinitialisations = s.reinitialisations;
                 match s.status {
+                    TrackStatus::Initialised => tr.agreement.0 = s.agreement,
+                    TrackStatus::Tracked => tr.agreement.1 = tr.agreement.1.min(s.agreement),
                     TrackStatus::Hidden => tr.hidden += 1,
                     TrackStatus::Lost => tr.lost += 1,
                     TrackStatus::Reinitialised => {
@@ -628,7 +633,13 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         }
         motion_lines.push(format!("| {seed} | {} |", motion_errors.cells()));
         for (_, _, _, _, tr, sc, tv) in objects {
-            listing.push((seed, tr.hidden, tr.lost, tr.first_reinit));
+            listing.push(Listed {
+                seed,
+                hidden: tr.hidden,
+                lost: tr.lost,
+                first_reinit: tr.first_reinit,
+                agreement: tr.agreement,
+            });
             tracked.push(tr.into_track());
             scratch.push(sc.into_track());
             trivial.push(tv.into_track());
@@ -850,15 +861,25 @@ impl MotionErrors {
     }
 }
 
+/// What the track listing shows of a track beyond its [`Track`].
+struct Listed {
+    seed: u64,
+    hidden: usize,
+    lost: usize,
+    first_reinit: Option<usize>,
+    agreement: (f64, f64),
+}
+
 /// One line per tracked track: its sequence, id and category, its errors
 /// at the 10th and the last frame (the drift check), re-initialisations
-/// (and the first one's frame), hidden and lost frames.
-fn track_listing(tracks: &[Track], listing: &[(u64, usize, usize, Option<usize>)]) -> String {
+/// (and the first one's frame), hidden and lost frames, and the depth
+/// agreement of the first estimate and the lowest of a tracked frame.
+fn track_listing(tracks: &[Track], listing: &[Listed]) -> String {
     let mut s = String::from(
-        "| sequence | object | category | rot° @10 | cm @10 | rot° last | cm last | drifted | re-inits (first) | hidden | lost |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| sequence | object | category | rot° @10 | cm @10 | rot° last | cm last | drifted | re-inits (first) | hidden | lost | agreement first / lowest tracked |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    for (t, (seed, hidden, lost, first)) in tracks.iter().zip(listing) {
+    for (t, l) in tracks.iter().zip(listing) {
         let (early, late, drifted) =
             t.drift()
                 .map_or(("|".to_string(), "|".to_string(), ""), |d| {
@@ -868,10 +889,17 @@ fn track_listing(tracks: &[Track], listing: &[(u64, usize, usize, Option<usize>)
                         if d.drifted { "yes" } else { "no" },
                     )
                 });
-        let first = first.map_or(String::new(), |f| format!(" ({f})"));
+        let first = l.first_reinit.map_or(String::new(), |f| format!(" ({f})"));
         s += &format!(
-            "| {seed} | {} | {} | {early} | {late} | {drifted} | {}{first} | {hidden} | {lost} |\n",
-            t.id, t.category, t.reinitialisations
+            "| {} | {} | {} | {early} | {late} | {drifted} | {}{first} | {} | {} | {:.2} / {:.2} |\n",
+            l.seed,
+            t.id,
+            t.category,
+            t.reinitialisations,
+            l.hidden,
+            l.lost,
+            l.agreement.0,
+            l.agreement.1
         );
     }
     s
