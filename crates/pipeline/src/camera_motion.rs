@@ -28,6 +28,11 @@ const EGO_MAX_JUMPS: usize = 10;
 /// count: the fit starts from the last motion, and a camera moving smoothly
 /// brings the still scene within it.
 const EGO_REACH_M: f64 = 0.03;
+/// Damping of the camera-motion fit (see
+/// [`universal6d_refine::ICP_DAMPING`]): only the directions the scene
+/// leaves free; its points are drawn to constrain all six (measured with
+/// it).
+const EGO_DAMPING: f64 = 1e-6;
 /// Depth points drawn per fitted point: the fit's points are picked from
 /// them by [`normal_space_sample`].
 const EGO_CANDIDATES: usize = 3;
@@ -289,6 +294,7 @@ impl CameraMotion {
                     &normals,
                     EGO_ROUNDS,
                     EGO_REACH_M,
+                    EGO_DAMPING,
                 ) {
                     // More than a hand-held or robot camera moves between
                     // frames: a failed fit.

@@ -423,7 +423,11 @@ pub enum Visibility<'m> {
 /// and takes the damped Gauss-Newton step of `sum ((R q + t - p) . n)^2`
 /// over them (`n` the sample's normal; rotation about the pairs' centroid,
 /// linearised; at most about 3 degrees and 3 % of the size per round),
-/// keeping the scale. `iterations` rounds, stopping when the step is below
+/// keeping the scale. The step is damped by [`ICP_DAMPING`]: directions
+/// the surface barely constrains (a laptop's slide along its hinge, which
+/// only the base's and the lid's side edges fix) stay near the start,
+/// where the caller's prediction put them, rather than wander with the
+/// noise. `iterations` rounds, stopping when the step is below
 /// 1e-6 of the object's size. Returns the pose and the mean point-to-plane
 /// distance of the kept pairs before each round.
 ///
@@ -451,8 +455,22 @@ pub fn icp_point_to_plane(
         &normals,
         iterations,
         f64::INFINITY,
+        ICP_DAMPING,
     )
 }
+
+/// The damping of [`icp_point_to_plane`]: this share of the mean
+/// curvature of the step's normal equations is added to their diagonal
+/// (Levenberg-Marquardt), for the turn and the shift each in its own
+/// units, so that a shift constrained a hundred times less than the mean
+/// shift takes about half its step each round. Chosen against 1e-6 (which
+/// only guards singular directions) on the tracker's 14 development
+/// sequences, where laptops slid along their hinge: 10°5cm 79.3 → 82.2,
+/// drifting tracks 10 → 8 of 52, re-initialisations 21 → 16. One
+/// damping for the whole 6 x 6 system (turns and shifts in one mean)
+/// held the turns too: a bowl 1.7 degrees off no longer came back
+/// within 1 degree in 30 rounds.
+pub const ICP_DAMPING: f64 = 1e-2;
 
 /// Normals of the target points (10 neighbours, towards the camera), as
 /// [`icp_point_to_plane`] estimates them.
@@ -470,11 +488,14 @@ pub fn target_normals(target: &RefineTarget) -> Vec<nalgebra::Vector3<f64>> {
 /// too computes them once), where a pair farther apart than `reach_m`
 /// (camera units) never counts, whatever the median: for a start known to
 /// be close (the camera's motion from the last one), so that a surface that
-/// moved on its own (an occluder passing) does not pull the fit.
+/// moved on its own (an occluder passing) does not pull the fit; and with
+/// the damping given (see [`ICP_DAMPING`]; 1e-6 only guards the
+/// directions the surface leaves free).
 ///
 /// # Errors
 /// As [`icp_point_to_plane`]; [`RefineError::NoTarget`] when the normals
 /// do not match the target points.
+#[allow(clippy::too_many_arguments)]
 pub fn icp_point_to_plane_within(
     samples: &SurfaceSamples,
     visibility: Visibility<'_>,
@@ -483,6 +504,7 @@ pub fn icp_point_to_plane_within(
     target_normals: &[nalgebra::Vector3<f64>],
     iterations: usize,
     reach_m: f64,
+    damping: f64,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
     use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
     use universal6d_render::CpuRasterizer;
@@ -598,9 +620,17 @@ pub fn icp_point_to_plane_within(
         }
         losses.push(loss / pairs.len() as f64);
         // Damped (Levenberg-Marquardt): directions the surface does not
-        // constrain (a cylinder's spin, a plane's slide) take no step.
-        let damping = 1e-6 * a.trace() / 6.0 + 1e-12;
-        a += Matrix6::identity() * damping;
+        // constrain (a cylinder's spin, a plane's slide) take no step, and
+        // those it barely constrains a small one.
+        // Per block, in its own units: the turn's (radians; its curvature
+        // scales with the object's size squared) and the shift's (metres).
+        let (turn, shift) = (
+            (a[(0, 0)] + a[(1, 1)] + a[(2, 2)]) / 3.0,
+            (a[(3, 3)] + a[(4, 4)] + a[(5, 5)]) / 3.0,
+        );
+        for i in 0..6 {
+            a[(i, i)] += damping * if i < 3 { turn } else { shift } + 1e-12;
+        }
         let Some(x) = a.cholesky().map(|ch| -ch.solve(&b)) else {
             break;
         };

@@ -54,8 +54,8 @@ mod pose_refiner;
 mod problem;
 
 pub use icp::{
-    IcpConfig, SurfaceSamples, Visibility, icp_fit, icp_point_to_plane, icp_point_to_plane_within,
-    icp_refine, icp_refine_two_sided, target_normals,
+    ICP_DAMPING, IcpConfig, SurfaceSamples, Visibility, icp_fit, icp_point_to_plane,
+    icp_point_to_plane_within, icp_refine, icp_refine_two_sided, target_normals,
 };
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;

@@ -227,9 +227,10 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
         &target_normals(&target),
         10,
         0.02,
+        universal6d_refine::ICP_DAMPING,
     )
     .unwrap();
-    // Measured: 0.076 (metres plus radians) against 3e-16.
+    // Measured: 0.077 (metres plus radians) against 2e-16.
     assert!(moved(&free) > 0.01, "{}", moved(&free));
     assert!(moved(&bounded) < 1e-6, "{}", moved(&bounded));
 }
