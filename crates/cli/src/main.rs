@@ -166,8 +166,9 @@ pub struct TrackerArgs {
     pub no_ego_motion: bool,
 }
 
+/// Generated sequences: seeds and length.
 #[derive(Debug, Args)]
-struct BenchTrackingArgs {
+struct SequenceSet {
     /// Seed of the first sequence.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -177,6 +178,12 @@ struct BenchTrackingArgs {
     /// Frames per sequence (10 per second).
     #[arg(long, default_value_t = 100)]
     frames: usize,
+}
+
+#[derive(Debug, Args)]
+struct BenchTrackingArgs {
+    #[command(flatten)]
+    set: SequenceSet,
     /// The per-frame estimator and the trivial baseline run on every k-th
     /// frame (each costs a full estimate).
     #[arg(long, default_value_t = 10)]
@@ -504,15 +511,8 @@ enum BenchCommand {
 
 #[derive(Debug, Args)]
 struct BenchCameraMotionArgs {
-    /// Seed of the first sequence.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Sequences.
-    #[arg(long, default_value_t = 20)]
-    sequences: u64,
-    /// Frames per sequence (10 per second).
-    #[arg(long, default_value_t = 100)]
-    frames: usize,
+    #[command(flatten)]
+    set: SequenceSet,
     /// Depth points of each frame the motion is fitted to.
     #[arg(long, default_value_t = 3000)]
     points: usize,
@@ -626,9 +626,9 @@ fn main() -> ExitCode {
         }) => track::synth_sequence(seed, frames, &output),
         Command::Bench(BenchCommand::Tracking(a)) => track::bench_tracking(
             &track::BenchTracking {
-                seed: a.seed,
-                sequences: a.sequences,
-                frames: a.frames,
+                seed: a.set.seed,
+                sequences: a.set.sequences,
+                frames: a.set.frames,
                 baseline_every: a.baseline_every,
                 exact_camera_motion: a.exact_camera_motion,
                 masks: a.masks,
@@ -639,7 +639,7 @@ fn main() -> ExitCode {
             &a.method,
         ),
         Command::Bench(BenchCommand::CameraMotion(a)) => {
-            track::bench_camera_motion(a.seed, a.sequences, a.frames, a.points)
+            track::bench_camera_motion(a.set.seed, a.set.sequences, a.set.frames, a.points)
         }
         Command::Models(ModelsCommand::Fetch(d)) => models::fetch(d.dir),
         Command::Models(ModelsCommand::Status(d)) => models::status(d.dir),

@@ -74,9 +74,10 @@ pub struct TrackerConfig {
     /// object's pose, and the region it is searched in, move with the
     /// camera rather than stay fixed to it. On by default: on 6
     /// development sequences of 100 frames, 10°5cm 81.5 → 85.1 and no
-    /// drift 68 → 90 % (with the first version of [`CameraMotion`]; the
-    /// present one, on 14 development sequences, drifts on 10 of 52
-    /// tracks where that one drifted on 18). Off: a hidden object's pose
+    /// drift 68 → 90 % (with the first version of [`CameraMotion`]; with
+    /// the present one, on 14 development sequences, 10 of 52 tracks
+    /// drift where 18 did, and 8 with the fit's damping,
+    /// [`universal6d_refine::ICP_DAMPING`]). Off: a hidden object's pose
     /// stays where it was in the camera, and an object that leaves the
     /// view is searched for where it left.
     pub ego_motion: bool,
