@@ -452,14 +452,9 @@ struct Series {
     frames: Vec<Option<ObjectResult>>,
     reinitialisations: usize,
     ms: Vec<f64>,
-    /// Frames the tracker reported the object hidden, and lost.
-    hidden: usize,
-    lost: usize,
-    /// The first frame it started again from scratch.
-    first_reinit: Option<usize>,
-    /// The depth agreement of the first frame's estimate, and the lowest
-    /// of the tracked frames'.
-    agreement: (f64, f64),
+    /// What the track listing shows beyond the [`Track`] (the tracker's
+    /// series only).
+    stats: TrackStats,
 }
 
 impl Series {
@@ -470,10 +465,7 @@ impl Series {
             frames: vec![None; frames],
             reinitialisations: 0,
             ms: Vec::new(),
-            hidden: 0,
-            lost: 0,
-            first_reinit: None,
-            agreement: (f64::NAN, f64::INFINITY),
+            stats: TrackStats::default(),
         }
     }
 
@@ -529,7 +521,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
     let mut tracked: Vec<Track> = Vec::new();
     let mut scratch: Vec<Track> = Vec::new();
     let mut trivial: Vec<Track> = Vec::new();
-    let mut listing: Vec<Listed> = Vec::new();
+    let mut listing: Vec<(u64, TrackStats)> = Vec::new();
     // Per sequence: the error of the camera motion the trackers were given.
     let mut motion_lines: Vec<String> = Vec::new();
     let progress = Progress::new(b.sequences as usize * b.frames);
@@ -554,16 +546,12 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         // One measure of the camera's motion for all the objects in view.
         let config = tracker_config(t);
         let mut ego = CameraMotion::new(config.ego_points);
-        let mut camera: Option<Sim3> = None;
         let mut motion_errors = MotionErrors::default();
         for i in 0..b.frames {
             let f = if i == 0 { first.clone() } else { seq.frame(i)? };
             let t0 = Instant::now();
-            let now = f.world_to_camera;
-            let before = camera.replace(now).unwrap_or(now);
-            let exact = now.compose(&before.inverse());
             let motion = if b.exact_camera_motion {
-                exact
+                motion_errors.exact(&f)
             } else if config.ego_motion {
                 ego.update(&f.frame)
             } else {
@@ -571,11 +559,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
             };
             // Shared by the objects: each frame's time carries its share.
             let motion_ms = t0.elapsed().as_secs_f64() * 1e3 / objects.len().max(1) as f64;
-            if i > 0 {
-                // Where the motion carries the objects seen in the last
-                // frame, against where the exact motion does.
-                motion_errors.add(i, &motion, &exact, &moved_centres(&f, &before));
-            }
+            motion_errors.add(i, &motion, &f);
             let mut boxes = Vec::new();
             for (id, category, tracker, r, tr, sc, tv) in &mut objects {
                 let gt = f.objects.iter().find(|o| &o.id == id);
@@ -587,16 +571,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
                 let s = tracker.track_moved(&f.frame, mask, &motion)?;
                 tr.ms.push(t0.elapsed().as_secs_f64() * 1e3 + motion_ms);
                 tr.reinitialisations = s.reinitialisations;
-                match s.status {
-                    TrackStatus::Initialised => tr.agreement.0 = s.agreement,
-                    TrackStatus::Tracked => tr.agreement.1 = tr.agreement.1.min(s.agreement),
-                    TrackStatus::Hidden => tr.hidden += 1,
-                    TrackStatus::Lost => tr.lost += 1,
-                    TrackStatus::Reinitialised => {
-                        tr.first_reinit.get_or_insert(i);
-                    }
-                    _ => {}
-                }
+                tr.stats.add(i, &s);
                 let Some(gt) = gt else { continue };
                 let mut truth = ObjectPose::new(category.clone(), gt.pose, gt.extents);
                 truth.handle_visible = gt.handle_visible;
@@ -633,13 +608,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         }
         motion_lines.push(format!("| {seed} | {} |", motion_errors.cells()));
         for (_, _, _, _, tr, sc, tv) in objects {
-            listing.push(Listed {
-                seed,
-                hidden: tr.hidden,
-                lost: tr.lost,
-                first_reinit: tr.first_reinit,
-                agreement: tr.agreement,
-            });
+            listing.push((seed, tr.stats.clone()));
             tracked.push(tr.into_track());
             scratch.push(sc.into_track());
             trivial.push(tv.into_track());
@@ -765,18 +734,12 @@ pub fn bench_camera_motion(
         let seq = Sequence::new(s, &cfg)?;
         let mut ego = CameraMotion::new(points);
         let mut errors = MotionErrors::default();
-        let mut before: Option<Sim3> = None;
         for i in 0..frames {
             let f = seq.frame(i)?;
             let t = Instant::now();
             let motion = ego.update(&f.frame);
             fit_ms += t.elapsed().as_secs_f64() * 1e3;
-            let now = f.world_to_camera;
-            if let Some(b) = before {
-                let centres = moved_centres(&f, &b);
-                errors.add(i, &motion, &now.compose(&b.inverse()), &centres);
-            }
-            before = Some(now);
+            errors.add(i, &motion, &f);
             progress.tick(q * frames + i + 1, &format!("sequence {s} frame {i}"));
         }
         lines.push(format!("| {s} | {} |", errors.cells()));
@@ -804,38 +767,46 @@ pub fn bench_camera_motion(
     Ok(())
 }
 
-/// The centres of `f`'s objects in the camera of the frame before (whose
-/// world-to-camera is `before`).
-fn moved_centres(f: &universal6d_synth::SequenceFrame, before: &Sim3) -> Vec<Point3<f64>> {
-    f.objects
-        .iter()
-        .map(|o| {
-            before.apply(
-                &f.world_to_camera
-                    .inverse()
-                    .apply(&Point3::from(o.pose.translation)),
-            )
-        })
-        .collect()
-}
-
 /// Errors of a sequence's camera motion against the exact one.
 #[derive(Default)]
 struct MotionErrors {
-    /// Per frame: the turn error (degrees) and the mean distance (cm)
-    /// between where the two motions carry the objects.
+    /// Per frame after the first: the turn error (degrees) and the mean
+    /// distance (cm) between where the two motions carry the objects.
     frames: Vec<(usize, f64, f64)>,
+    /// The last frame's world-to-camera.
+    last: Option<Sim3>,
 }
 
 impl MotionErrors {
-    fn add(&mut self, frame: usize, motion: &Sim3, exact: &Sim3, centres: &[Point3<f64>]) {
-        let cm = centres
-            .iter()
-            .map(|c| (motion.apply(c) - exact.apply(c)).norm() * 100.0)
-            .sum::<f64>()
-            / centres.len().max(1) as f64;
-        self.frames
-            .push((frame, motion.rotation_angle_deg(exact), cm));
+    /// The generator's exact camera motion from the last frame added into
+    /// `f` (the identity before the first).
+    fn exact(&self, f: &universal6d_synth::SequenceFrame) -> Sim3 {
+        self.last.map_or(Sim3::identity(), |b| {
+            f.world_to_camera.compose(&b.inverse())
+        })
+    }
+
+    /// Frame `frame`'s `motion` against the exact one: where it carries
+    /// the objects seen in the last frame, against where the exact motion
+    /// does. The first frame only starts the sequence.
+    fn add(&mut self, frame: usize, motion: &Sim3, f: &universal6d_synth::SequenceFrame) {
+        if let Some(before) = self.last {
+            let exact = self.exact(f);
+            let to_world = f.world_to_camera.inverse();
+            let centres: Vec<Point3<f64>> = f
+                .objects
+                .iter()
+                .map(|o| before.apply(&to_world.apply(&Point3::from(o.pose.translation))))
+                .collect();
+            let cm = centres
+                .iter()
+                .map(|c| (motion.apply(c) - exact.apply(c)).norm() * 100.0)
+                .sum::<f64>()
+                / centres.len().max(1) as f64;
+            self.frames
+                .push((frame, motion.rotation_angle_deg(&exact), cm));
+        }
+        self.last = Some(f.world_to_camera);
     }
 
     fn cells(&self) -> String {
@@ -862,24 +833,55 @@ impl MotionErrors {
 }
 
 /// What the track listing shows of a track beyond its [`Track`].
-struct Listed {
-    seed: u64,
+#[derive(Clone)]
+struct TrackStats {
+    /// Frames the tracker reported the object hidden, and lost.
     hidden: usize,
     lost: usize,
+    /// The first frame it started again from scratch.
     first_reinit: Option<usize>,
+    /// The depth agreement of the first frame's estimate, and the lowest
+    /// of the tracked frames'.
     agreement: (f64, f64),
+}
+
+impl Default for TrackStats {
+    fn default() -> Self {
+        Self {
+            hidden: 0,
+            lost: 0,
+            first_reinit: None,
+            agreement: (f64::NAN, f64::INFINITY),
+        }
+    }
+}
+
+impl TrackStats {
+    /// Counts frame `i`'s state.
+    fn add(&mut self, i: usize, s: &TrackState) {
+        match s.status {
+            TrackStatus::Initialised => self.agreement.0 = s.agreement,
+            TrackStatus::Tracked => self.agreement.1 = self.agreement.1.min(s.agreement),
+            TrackStatus::Hidden => self.hidden += 1,
+            TrackStatus::Lost => self.lost += 1,
+            TrackStatus::Reinitialised => {
+                self.first_reinit.get_or_insert(i);
+            }
+            _ => {}
+        }
+    }
 }
 
 /// One line per tracked track: its sequence, id and category, its errors
 /// at the 10th and the last frame (the drift check), re-initialisations
 /// (and the first one's frame), hidden and lost frames, and the depth
 /// agreement of the first estimate and the lowest of a tracked frame.
-fn track_listing(tracks: &[Track], listing: &[Listed]) -> String {
+fn track_listing(tracks: &[Track], listing: &[(u64, TrackStats)]) -> String {
     let mut s = String::from(
         "| sequence | object | category | rot° @10 | cm @10 | rot° last | cm last | drifted | re-inits (first) | hidden | lost | agreement first / lowest tracked |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    for (t, l) in tracks.iter().zip(listing) {
+    for (t, (seed, l)) in tracks.iter().zip(listing) {
         let (early, late, drifted) =
             t.drift()
                 .map_or(("|".to_string(), "|".to_string(), ""), |d| {
@@ -892,7 +894,7 @@ fn track_listing(tracks: &[Track], listing: &[Listed]) -> String {
         let first = l.first_reinit.map_or(String::new(), |f| format!(" ({f})"));
         s += &format!(
             "| {} | {} | {} | {early} | {late} | {drifted} | {}{first} | {} | {} | {:.2} / {:.2} |\n",
-            l.seed,
+            seed,
             t.id,
             t.category,
             t.reinitialisations,

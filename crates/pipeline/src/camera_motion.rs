@@ -120,12 +120,7 @@ fn normal_space_sample(normals: &[nalgebra::Vector3<f64>], count: usize) -> Vec<
 /// the prediction's error) does not count, then grown over the surfaces
 /// they lie on (neighbours of continuous depth). Empty when that would
 /// cover more than [`MOVED_MAX_SHARE`] of the depth pixels.
-pub(crate) fn moved_in_front(
-    frame: &RgbdFrame,
-    last: &DepthImage,
-    k: &Intrinsics,
-    motion: &Sim3,
-) -> Mask {
+fn moved_in_front(frame: &RgbdFrame, last: &DepthImage, k: &Intrinsics, motion: &Sim3) -> Mask {
     let depth = frame.depth();
     let (w, h) = depth.size();
     let back = motion.inverse();
@@ -265,11 +260,8 @@ impl CameraMotion {
     pub fn update(&mut self, frame: &RgbdFrame) -> Sim3 {
         let (w, h) = frame.depth().size();
         let keep = match &self.last {
-            Some(l) => {
-                let moved = moved_in_front(frame, &l.depth, &l.intrinsics, &l.motion);
-                Mask::from_fn(w, h, |u, v| moved.get(u, v) != Some(&true))
-            }
-            _ => Mask::filled(w, h, true),
+            Some(l) => moved_in_front(frame, &l.depth, &l.intrinsics, &l.motion).map(|m| !m),
+            None => Mask::filled(w, h, true),
         };
         let Ok(mut target) =
             RefineTarget::from_frame(frame, &keep, 64, self.points * EGO_CANDIDATES)
