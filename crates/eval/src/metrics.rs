@@ -247,7 +247,7 @@ impl FlipStats {
         }
     }
 
-    fn cells(&self) -> String {
+    pub(crate) fn cells(&self) -> String {
         format!(
             "{:.1} | {}",
             self.flip_pct,

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use universal6d_core::io::{load_depth, load_instance_ids, load_rgb};
 use universal6d_core::{Category, Intrinsics, Mask, RgbdFrame};
 
-use crate::{AccuracyTable, EvalError, IouMode, ObjectResult};
+use crate::{AccuracyTable, EvalError, FlipStats, IouMode, ObjectResult};
 
 /// One object followed over a sequence: its result in each frame that has
 /// its ground truth (`None` where it has none: hidden, out of view, or a
@@ -97,6 +97,11 @@ pub struct TrackingRow {
     pub frames: usize,
     /// The six NOCS accuracies over those frames, percent.
     pub accuracy: [f64; 6],
+    /// Frames flipped (rotation error over 45 degrees), percent, and the
+    /// mugs' median handle-aware rotation error over the frames with the
+    /// handle visible (in the mean row: the mean of the categories' flip
+    /// shares, and the mug row's handle).
+    pub flips: FlipStats,
     /// Mean rotation error (degrees, NOCS symmetric convention) and
     /// translation error (centimetres) over the frames with an estimate.
     pub mean_error: (f64, f64),
@@ -176,6 +181,7 @@ impl TrackingRow {
             tracks: tracks.len(),
             frames: results.len(),
             accuracy: table.mean,
+            flips: table.mean_flips,
             mean_error: (
                 mean(finite.iter().map(|r| r.rot_deg)),
                 mean(finite.iter().map(|r| r.trans_cm)),
@@ -192,15 +198,17 @@ impl TrackingRow {
     }
 
     /// The row's cells after its label, ` | `-separated: n, frames, the
-    /// six accuracies, errors, jitter, re-initialisations, no-drift share,
+    /// six accuracies, the flip share and the mug handle's error, errors,
+    /// jitter, re-initialisations, no-drift share,
     /// ms per frame and (with `unit_ms`) units per frame.
     pub fn cells(&self, unit_ms: Option<f64>) -> String {
         let acc: Vec<String> = self.accuracy.iter().map(|v| format!("{v:.1}")).collect();
         format!(
-            "{} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {:.1} | {}",
+            "{} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {:.1} | {}",
             self.tracks,
             self.frames,
             acc.join(" | "),
+            self.flips.cells(),
             self.mean_error.0,
             self.mean_error.1,
             self.jitter.0,
@@ -214,7 +222,7 @@ impl TrackingRow {
 }
 
 /// Column names of [`TrackingRow::cells`].
-pub const TRACKING_COLUMNS: [&str; 17] = [
+pub const TRACKING_COLUMNS: [&str; 19] = [
     "tracks",
     "frames",
     "IoU25",
@@ -223,6 +231,8 @@ pub const TRACKING_COLUMNS: [&str; 17] = [
     "5°5cm",
     "10°2cm",
     "10°5cm",
+    "flip %",
+    "mug handle° (n)",
     "rot°",
     "trans cm",
     "jitter°",
@@ -276,6 +286,10 @@ impl TrackingTable {
             tracks: tracks.len(),
             frames: rows.iter().map(|r| r.frames).sum(),
             accuracy: std::array::from_fn(|k| m(&|r| r.accuracy[k])),
+            flips: FlipStats {
+                flip_pct: m(&|r| r.flips.flip_pct),
+                handle_median_deg: rows.iter().find_map(|r| r.flips.handle_median_deg),
+            },
             mean_error: (m(&|r| r.mean_error.0), m(&|r| r.mean_error.1)),
             jitter: (m(&|r| r.jitter.0), m(&|r| r.jitter.1)),
             reinitialisations: rows.iter().map(|r| r.reinitialisations).sum(),
@@ -451,6 +465,34 @@ mod tests {
         // 5°2cm: every frame but b's last.
         assert!((row.accuracy[2] - 100.0 * 23.0 / 24.0).abs() < 1e-9);
         assert_eq!(t.per_category["can"].accuracy[2], 100.0);
+    }
+
+    #[test]
+    fn flipped_frames_are_counted_per_category_and_averaged() {
+        // A laptop track with 1 frame in 4 flipped (170 degrees), a can
+        // track with none: 25 % and 0 %, mean 12.5 %.
+        let laptop = Track {
+            id: "l".into(),
+            category: Category::Laptop,
+            frames: [3.0, 170.0, 4.0, 2.0]
+                .iter()
+                .map(|d| Some(result(*d, 0.5)))
+                .collect(),
+            reinitialisations: 0,
+            ms: vec![1.0; 4],
+        };
+        let can = Track {
+            id: "c".into(),
+            category: Category::Can,
+            frames: vec![Some(result(1.0, 0.5)); 4],
+            ..laptop.clone()
+        };
+        let t = TrackingTable::new(&[laptop, can]);
+        assert_eq!(t.per_category["laptop"].flips.flip_pct, 25.0);
+        assert_eq!(t.per_category["can"].flips.flip_pct, 0.0);
+        assert_eq!(t.mean.flips.flip_pct, 12.5);
+        assert_eq!(t.mean.flips.handle_median_deg, None);
+        assert!(t.mean.cells(None).contains("| 12.5 |"));
     }
 
     #[test]
