@@ -387,8 +387,9 @@ impl SurfaceSamples {
     }
 }
 
-/// A model sample, its normal, its target point and their distance.
-type Pair = (Point3<f64>, nalgebra::Vector3<f64>, Point3<f64>, f64);
+/// A model sample, its normal, its target point, their distance and the
+/// pair's weight.
+type Pair = (Point3<f64>, nalgebra::Vector3<f64>, Point3<f64>, f64, f64);
 
 /// Largest rotation of one point-to-plane round, radians (about 3 degrees).
 const MAX_TURN_RAD: f64 = 0.05;
@@ -411,6 +412,21 @@ pub enum Visibility<'m> {
     /// were oriented towards the cameras that saw it): a sample is seen
     /// where its normal faces the camera.
     Facing,
+    /// The first `on_mesh` samples lie on `mesh` (as [`Visibility::Mesh`]),
+    /// the rest are a point cloud with outward normals (as
+    /// [`Visibility::Facing`]): the reference and the surface seen so far,
+    /// each target point paired with whichever sample is nearer. The
+    /// mesh's visibility is decided once, at the start pose (a tracked
+    /// frame's start is within a few degrees; each test rasterises the
+    /// mesh), and the cloud's every round.
+    MeshAndFacing {
+        /// The mesh of the first samples.
+        mesh: &'m Mesh,
+        /// How many samples lie on it.
+        on_mesh: usize,
+        /// Weight of the pairs with those samples (the cloud's pairs weigh 1).
+        weight: f64,
+    },
 }
 
 /// Rigid point-to-plane ICP, the tracker's fit: each round pairs every
@@ -420,8 +436,9 @@ pub enum Visibility<'m> {
 /// across it), keeps the pairs within 2.5 times the median distance (at
 /// least 5 % of the object's size at first, the floor halving every 3
 /// rounds: a start off along one face's normal must not lose that face),
-/// and takes the damped Gauss-Newton step of `sum ((R q + t - p) . n)^2`
-/// over them (`n` the sample's normal; rotation about the pairs' centroid,
+/// and takes the damped Gauss-Newton step of `sum w ((R q + t - p) . n)^2`
+/// over them (`n` the sample's normal, `w` its weight: 1, or the mesh's
+/// in [`Visibility::MeshAndFacing`]; rotation about the pairs' centroid,
 /// linearised; at most about 3 degrees and 3 % of the size per round),
 /// keeping the scale. The step is damped by [`ICP_DAMPING`]: directions
 /// the surface barely constrains (a laptop's slide along its hinge, which
@@ -533,51 +550,79 @@ pub fn icp_point_to_plane_within(
     )?;
     let k = &fine;
     let extent = match visibility {
-        Visibility::Mesh(mesh) => mesh.diagonal(),
+        Visibility::Mesh(mesh) | Visibility::MeshAndFacing { mesh, .. } => mesh.diagonal(),
         Visibility::Facing => samples_diagonal(&samples.points),
     };
     let size = from.scale * extent.max(1e-12);
     let mut pose = *from;
     let mut losses = Vec::with_capacity(iterations);
+    let (mesh, on_mesh, mesh_weight, once) = match visibility {
+        Visibility::Mesh(mesh) => (Some(mesh), samples.points.len(), 1.0, false),
+        Visibility::MeshAndFacing {
+            mesh,
+            on_mesh,
+            weight,
+        } => (Some(mesh), on_mesh.min(samples.points.len()), weight, true),
+        Visibility::Facing => (None, 0, 1.0, false),
+    };
+    // The mesh samples the camera sees: every round, or (with a point
+    // cloud beside them) once, at the start.
+    let mut visible: Option<Vec<usize>> = None;
     for round in 0..iterations {
-        let seen: Vec<(Point3<f64>, Vector3<f64>)> = match visibility {
-            Visibility::Mesh(mesh) => {
-                let vb = CpuRasterizer::default().rasterize(mesh, &pose, k)?;
-                let tolerance = 0.003 * size;
-                (0..samples.points.len())
-                    .filter_map(|i| {
+        if let Some(mesh) = mesh
+            && (visible.is_none() || !once)
+        {
+            let vb = CpuRasterizer::default().rasterize(mesh, &pose, k)?;
+            let tolerance = 0.003 * size;
+            visible = Some(
+                (0..on_mesh)
+                    .filter(|&i| {
                         let q = pose.apply(&samples.points[i]);
-                        let (x, y) = k.project(&q)?;
+                        let Some((x, y)) = k.project(&q) else {
+                            return false;
+                        };
                         if x < 0.0 || y < 0.0 {
-                            return None;
+                            return false;
                         }
                         let (x, y) = (x as u32, y as u32);
-                        let z = f64::from(*vb.depth.get(x, y)?);
+                        let Some(z) = vb.depth.get(x, y).map(|z| f64::from(*z)) else {
+                            return false;
+                        };
                         let own = samples
                             .triangles
                             .get(i)
                             .is_some_and(|t| vb.triangle_id.get(x, y) == Some(t));
-                        (z > 0.0 && (own || (q.z - z).abs() <= tolerance))
-                            .then(|| (q, pose.rotation * samples.normals[i]))
+                        z > 0.0 && (own || (q.z - z).abs() <= tolerance)
                     })
-                    .collect()
-            }
-            Visibility::Facing => samples
-                .points
-                .iter()
-                .zip(&samples.normals)
-                .filter_map(|(p, n)| {
-                    let (q, n) = (pose.apply(p), pose.rotation * n);
-                    (n.dot(&q.coords) < 0.0).then_some((q, n))
-                })
-                .collect(),
-        };
+                    .collect(),
+            );
+        }
+        let facing = samples.points[on_mesh..]
+            .iter()
+            .zip(samples.normals.get(on_mesh..).unwrap_or(&[]))
+            .filter_map(|(p, n)| {
+                let (q, n) = (pose.apply(p), pose.rotation * n);
+                (n.dot(&q.coords) < 0.0).then_some((q, n, 1.0))
+            });
+        // (posed sample, its normal, its weight)
+        let seen: Vec<(Point3<f64>, Vector3<f64>, f64)> = visible
+            .iter()
+            .flatten()
+            .map(|&i| {
+                (
+                    pose.apply(&samples.points[i]),
+                    pose.rotation * samples.normals[i],
+                    mesh_weight,
+                )
+            })
+            .chain(facing)
+            .collect();
         if seen.len() < 6 {
             break;
         }
         let seen_pts: Vec<Point3<f64>> = seen.iter().map(|x| x.0).collect();
         let index = PointIndex::new(&seen_pts);
-        // (sample, its normal, target point, their distance)
+        // (sample, its normal, target point, their distance, weight)
         let mut pairs: Vec<Pair> = target
             .points
             .iter()
@@ -587,8 +632,8 @@ pub fn icp_point_to_plane_within(
                     .nearest(p, 6)
                     .into_iter()
                     .find(|&j| seen[j].1.dot(tn).abs() >= 0.5)?;
-                let (q, n) = seen[j];
-                Some((q, n, *p, (q - p).norm()))
+                let (q, n, w) = seen[j];
+                Some((q, n, *p, (q - p).norm(), w))
             })
             .collect();
         if pairs.len() < 6 {
@@ -610,12 +655,12 @@ pub fn icp_point_to_plane_within(
         let mut a = Matrix6::<f64>::zeros();
         let mut b = Vector6::<f64>::zeros();
         let mut loss = 0.0;
-        for (q, n, p, _) in &pairs {
+        for (q, n, p, _, w) in &pairs {
             let arm = (q.coords - c).cross(n);
             let j = Vector6::new(arm.x, arm.y, arm.z, n.x, n.y, n.z);
             let r = (q - p).dot(n);
-            a += j * j.transpose();
-            b += j * r;
+            a += *w * j * j.transpose();
+            b += *w * j * r;
             loss += r.abs();
         }
         losses.push(loss / pairs.len() as f64);

@@ -234,3 +234,57 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
     assert!(moved(&free) > 0.01, "{}", moved(&free));
     assert!(moved(&bounded) < 1e-6, "{}", moved(&bounded));
 }
+
+/// The seen surface with the reference beside it
+/// (`Visibility::MeshAndFacing`): a seen strip of a laptop, the middle of
+/// its plates without their ends, leaves the slide along the hinge free,
+/// so a start 1 cm off along the hinge stays off when fitted to the strip
+/// alone. With the reference's samples beside it, at a third of the
+/// strip's weight, the plates' ends bring it back.
+#[test]
+fn the_reference_beside_a_seen_strip_fixes_the_slide_along_it() {
+    let mesh = reference_instance(&Category::Laptop, 2).unwrap();
+    let gt = Sim3::new(
+        Rotation3::from_euler_angles(-0.6, 0.7, 0.0),
+        Vector3::new(0.0, 0.0, 0.8),
+        0.4,
+    )
+    .unwrap();
+    let (_, seen) = seen_from(&mesh, &gt);
+    // The hinge runs along the object's z axis.
+    let reach = mesh.extents().z / 4.0;
+    let strip: Vec<usize> = (0..seen.points.len())
+        .filter(|&i| seen.points[i].z.abs() < reach)
+        .collect();
+    let cloud = SurfaceSamples {
+        points: strip.iter().map(|&i| seen.points[i]).collect(),
+        normals: strip.iter().map(|&i| seen.normals[i]).collect(),
+        triangles: Vec::new(),
+    };
+    let target = target_of(&mesh, &gt);
+    let hinge = gt.rotation * Vector3::z();
+    let start = Sim3 {
+        translation: gt.translation + hinge * 0.01,
+        ..gt
+    };
+    let slide = |p: &Sim3| (p.translation - gt.translation).dot(&hinge);
+    let (alone, _) = icp_point_to_plane(&cloud, Visibility::Facing, &start, &target, 10).unwrap();
+    let reference = SurfaceSamples::new(&mesh, 10_000);
+    let mut both = reference.clone();
+    both.points.extend_from_slice(&cloud.points);
+    both.normals.extend_from_slice(&cloud.normals);
+    let mixed = Visibility::MeshAndFacing {
+        mesh: &mesh,
+        on_mesh: reference.points.len(),
+        weight: 0.3,
+    };
+    let (fixed, _) = icp_point_to_plane(&both, mixed, &start, &target, 10).unwrap();
+    // Measured: 8.1 mm alone (the damped rounds barely move it), 0.03 mm
+    // with the reference.
+    assert!(slide(&alone).abs() > 0.005, "alone: {} m", slide(&alone));
+    assert!(
+        slide(&fixed).abs() < 0.001,
+        "with the reference: {} m",
+        slide(&fixed)
+    );
+}
