@@ -164,6 +164,11 @@ pub struct TrackerArgs {
     /// ablation).
     #[arg(long)]
     pub no_ego_motion: bool,
+    /// Weight of the reference's samples in the fit beside the surface
+    /// seen so far (1: as much as the seen surface's); the library's
+    /// default, 0 (the seen surface alone), when left out.
+    #[arg(long)]
+    pub reference_weight: Option<f64>,
 }
 
 /// Generated sequences: seeds and length.

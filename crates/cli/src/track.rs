@@ -46,6 +46,9 @@ fn tracker_config(t: &TrackerArgs) -> TrackerConfig {
     c.constant_velocity = t.velocity;
     c.shape_frames = t.shape_frames;
     c.ego_motion = !t.no_ego_motion;
+    if let Some(w) = t.reference_weight {
+        c.reference_weight = w;
+    }
     c
 }
 

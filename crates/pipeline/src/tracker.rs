@@ -62,6 +62,28 @@ pub struct TrackerConfig {
     /// tracked frames, in the object frame) once there is enough of it,
     /// rather than against the reference; off: always the reference.
     pub seen_surface: bool,
+    /// With [`TrackerConfig::seen_surface`]: the weight of the reference's
+    /// samples fitted beside the seen surface, against the seen surface's
+    /// 1 ([`Visibility::MeshAndFacing`]); every depth point near the
+    /// object then counts, paired with whichever is nearer. The seen
+    /// surface alone inherits the pose error of the frames that built it
+    /// (the first estimate's tilt stays for good), and leaves the slides
+    /// that only its own edges fix free; the reference fixes both, and
+    /// pulls towards its own shape where that differs from the object's.
+    /// 0: the seen surface alone, and only the depth points that overlap
+    /// it (the default). On the 14 development sequences (seeds
+    /// 1000-1013), 1 against 0: 5°5cm 63.2 → 78.4, 10°5cm 82.2 → 84.0,
+    /// drifting tracks 8 → 7 of 52 (laptops 3 → 1 of 6), but the mean
+    /// translation error 1.41 → 1.65 cm (10°2cm 71.7 → 68.5); 3 pulled
+    /// harder (10°5cm 87.3, 10°2cm 64.8, 9 drifting), 0.3 helped nowhere.
+    /// On the tracking benchmark's 20 sequences, 1 gained rotation
+    /// (5°5cm 67.4 → 70.9; cameras 30.8 → 49.2; the mugs' handle error
+    /// 25.1° → 7.2°) but lost translation (10°2cm 71.7 → 70.1; mugs
+    /// 80.1 → 65.6), laptops (10°5cm 61.0 → 49.0) and steadiness (no
+    /// drift 85 → 82 %), at 17 % more time per tracked frame (87 → 102
+    /// ms, 0.83 → 1.02 forwards): so it is off by default. Turn it on
+    /// where the orientation matters more than the last centimetre.
+    pub reference_weight: f64,
     /// Start each frame from the last frame's motion applied again
     /// (constant velocity); off (the default): from the last pose. On 3
     /// development sequences of 100 frames it drifted: a fit's noise,
@@ -100,6 +122,7 @@ impl Default for TrackerConfig {
             check_size: 64,
             samples: 10_000,
             seen_surface: true,
+            reference_weight: REFERENCE_WEIGHT,
             constant_velocity: false,
             ego_motion: true,
             ego_points: 3000,
@@ -126,6 +149,13 @@ impl TrackerConfig {
                 "check_size",
                 f64::from(self.check_size),
                 "at least 8 pixels",
+            );
+        }
+        if !(self.reference_weight.is_finite() && self.reference_weight >= 0.0) {
+            return bad(
+                "reference_weight",
+                self.reference_weight,
+                "a finite weight >= 0 (0: the seen surface alone)",
             );
         }
         for (field, v) in [
@@ -231,6 +261,9 @@ struct Estimated {
     visible: f64,
     seen: Mask,
 }
+
+/// [`TrackerConfig::reference_weight`]'s default: the seen surface alone.
+const REFERENCE_WEIGHT: f64 = 0.0;
 
 /// Frames a lost track coasts before it tries a full estimate again after
 /// a failed one (each costs about 8 forwards).
@@ -859,7 +892,10 @@ impl Tracker {
     /// points that overlap it (within the gate of it at `from`), once it
     /// has [`MIN_CLOUD`] points and the overlap [`MIN_OVERLAP`]: a part
     /// coming into view is not pulled onto the seen part's edge, and joins
-    /// the seen surface after the fit. Else against the reference. Returns
+    /// the seen surface after the fit. With a
+    /// [`TrackerConfig::reference_weight`], against the seen surface and
+    /// the reference together, with all the near points. Else against the
+    /// reference. Returns
     /// the pose and all the near points; `None` with too few.
     fn fit(
         &self,
@@ -886,7 +922,19 @@ impl Tracker {
             });
             t
         });
+        let weight = self.config.reference_weight;
         let (pose, _) = match overlap.filter(|t| t.points.len() >= MIN_OVERLAP) {
+            Some(_) if weight > 0.0 => {
+                let mut both = (*shape.samples).clone();
+                both.points.extend_from_slice(&cloud.points);
+                both.normals.extend_from_slice(&cloud.normals);
+                let visibility = Visibility::MeshAndFacing {
+                    mesh: &shape.mesh,
+                    on_mesh: shape.samples.points.len(),
+                    weight,
+                };
+                icp_point_to_plane(&both, visibility, from, &target, rounds)?
+            }
             Some(t) => icp_point_to_plane(cloud, Visibility::Facing, from, &t, rounds)?,
             None => icp_point_to_plane(
                 &shape.samples,

@@ -141,6 +141,10 @@ fn a_lost_object_is_estimated_again_and_the_first_frame_needs_a_mask() {
     bad.shape_frames = 0;
     let e = Tracker::new(est.clone(), own_reference(&est, o)).with_config(bad);
     assert!(e.unwrap_err().to_string().contains("shape_frames"));
+    let mut bad = TrackerConfig::default();
+    bad.reference_weight = -1.0;
+    let e = Tracker::new(est.clone(), own_reference(&est, o)).with_config(bad);
+    assert!(e.unwrap_err().to_string().contains("reference_weight"));
 }
 
 #[test]
