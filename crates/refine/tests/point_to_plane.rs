@@ -195,6 +195,19 @@ fn a_seen_surface_is_a_model_too() {
     }
 }
 
+/// A laptop seen obliquely, `distance` metres ahead, `scale` times its
+/// normalised size.
+fn laptop_at(distance: f64, scale: f64) -> (Mesh, Sim3) {
+    let mesh = reference_instance(&Category::Laptop, 2).unwrap();
+    let gt = Sim3::new(
+        Rotation3::from_euler_angles(-0.6, 0.7, 0.0),
+        Vector3::new(0.0, 0.0, distance),
+        scale,
+    )
+    .unwrap();
+    (mesh, gt)
+}
+
 /// A reach bounds the pairs: a quarter of a large surface's target points
 /// 6 cm in front of it (an occluder) pull the unbounded fit, whose first
 /// rounds keep pairs up to 5 % of the size (7.5 cm here) apart, and not
@@ -203,14 +216,8 @@ fn a_seen_surface_is_a_model_too() {
 #[test]
 fn pairs_beyond_the_reach_do_not_pull_the_fit() {
     use universal6d_refine::{icp_point_to_plane_within, target_normals};
-    let mesh = reference_instance(&Category::Laptop, 2).unwrap();
     // A surface the size of a table top, 2.5 m away.
-    let gt = Sim3::new(
-        Rotation3::from_euler_angles(-0.6, 0.7, 0.0),
-        Vector3::new(0.0, 0.0, 2.5),
-        1.5,
-    )
-    .unwrap();
+    let (mesh, gt) = laptop_at(2.5, 1.5);
     let (first, cloud) = seen_from(&mesh, &gt);
     let mut target = first.clone();
     let n = target.points.len();
@@ -243,13 +250,7 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
 /// strip's weight, the plates' ends bring it back.
 #[test]
 fn the_reference_beside_a_seen_strip_fixes_the_slide_along_it() {
-    let mesh = reference_instance(&Category::Laptop, 2).unwrap();
-    let gt = Sim3::new(
-        Rotation3::from_euler_angles(-0.6, 0.7, 0.0),
-        Vector3::new(0.0, 0.0, 0.8),
-        0.4,
-    )
-    .unwrap();
+    let (mesh, gt) = laptop_at(0.8, 0.4);
     let (_, seen) = seen_from(&mesh, &gt);
     // The hinge runs along the object's z axis.
     let reach = mesh.extents().z / 4.0;
