@@ -1,57 +1,42 @@
 //! Normals by neighbourhood PCA and Fast Point Feature Histograms (Rusu,
-//! Blodow and Beetz, ICRA 2009), on an R*-tree (`rstar`).
+//! Blodow and Beetz, ICRA 2009), on a k-d tree ([`crate::KdTree`]).
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
-use rstar::RTree;
-use rstar::primitives::GeomWithData;
 
+use crate::kdtree::KdTree;
 use crate::{Features3dError, PointFeatureExtractor, PointFeatures};
 
-type Indexed = GeomWithData<[f64; 3], usize>;
-
-/// A spatial index over a point set (R*-tree, bulk loaded).
+/// A spatial index over a point set (a [`KdTree`]): exact, with ties
+/// between equally near points going to the lower id.
 #[derive(Debug)]
 pub struct PointIndex {
-    tree: RTree<Indexed>,
+    tree: KdTree,
 }
 
 impl PointIndex {
     /// Indexes `points` (their positions in the slice are the returned ids).
     /// Points with a non-finite coordinate are left out: no query returns
-    /// them (the R*-tree cannot order them).
+    /// them.
     pub fn new(points: &[Point3<f64>]) -> Self {
-        let items = points
-            .iter()
-            .enumerate()
-            .filter(|(_, p)| p.coords.iter().all(|c| c.is_finite()))
-            .map(|(i, p)| GeomWithData::new([p.x, p.y, p.z], i))
-            .collect();
         Self {
-            tree: RTree::bulk_load(items),
+            tree: KdTree::new(points),
         }
     }
 
     /// The `k` nearest points to `q` (ids, nearest first; ties by id).
     pub fn nearest(&self, q: &Point3<f64>, k: usize) -> Vec<usize> {
-        let mut v: Vec<(f64, usize)> = self
-            .tree
-            .nearest_neighbor_iter_with_distance_2([q.x, q.y, q.z])
-            .take(k)
-            .map(|(g, d)| (d, g.data))
-            .collect();
-        v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        v.into_iter().map(|(_, i)| i).collect()
+        self.tree.nearest(q, k)
+    }
+
+    /// The nearest point to `q` and its squared distance (ties to the
+    /// lower id); `None` without points or for a non-finite `q`.
+    pub fn nearest_one(&self, q: &Point3<f64>) -> Option<(usize, f64)> {
+        self.tree.nearest_one(q)
     }
 
     /// Points within `radius` of `q` (ids ascending).
     pub fn within(&self, q: &Point3<f64>, radius: f64) -> Vec<usize> {
-        let mut v: Vec<usize> = self
-            .tree
-            .locate_within_distance([q.x, q.y, q.z], radius * radius)
-            .map(|g| g.data)
-            .collect();
-        v.sort_unstable();
-        v
+        self.tree.within(q, radius)
     }
 }
 

@@ -10,7 +10,8 @@
 //!   Sync`): points (+ optional normals) → per-point features `N x C`;
 //! * [`Fpfh`]: Fast Point Feature Histograms (Rusu et al. 2009), 33-d, with
 //!   normals from neighbourhood PCA ([`estimate_normals`]) and radii relative
-//!   to the object's size, on an R*-tree ([`PointIndex`], crate `rstar`);
+//!   to the object's size, on an exact k-d tree ([`KdTree`], behind
+//!   [`PointIndex`]);
 //! * `OnnxPointNet` (feature `onnx`): any ONNX point network with input
 //!   `[1, N, 3]` or `[1, 3, N]` and per-point outputs;
 //! * [`lift_2d`]: features sampled from a 2D feature map at each point's
@@ -33,11 +34,13 @@
 //! ```
 
 mod fpfh;
+mod kdtree;
 mod lifted;
 #[cfg(feature = "onnx")]
 mod onnx_pointnet;
 
 pub use fpfh::{Fpfh, PointIndex, estimate_normals};
+pub use kdtree::KdTree;
 pub use lifted::lift_2d;
 #[cfg(feature = "onnx")]
 pub use onnx_pointnet::{OnnxPointNet, PointLayout};

@@ -872,9 +872,8 @@ impl Tracker {
             }
             let p = k.unproject_pixel(u, v, f64::from(d));
             index
-                .nearest(&p, 1)
-                .first()
-                .is_some_and(|&j| (posed[j] - p).norm() <= gate)
+                .nearest_one(&p)
+                .is_some_and(|(j, _)| (posed[j] - p).norm() <= gate)
         });
         if near.count() < crate::MIN_MASK_PX {
             return Ok(None);
@@ -916,9 +915,8 @@ impl Tracker {
             let mut t = target.clone();
             t.points.retain(|p| {
                 index
-                    .nearest(p, 1)
-                    .first()
-                    .is_some_and(|&j| (posed[j] - p).norm() <= gate)
+                    .nearest_one(p)
+                    .is_some_and(|(j, _)| (posed[j] - p).norm() <= gate)
             });
             t
         });

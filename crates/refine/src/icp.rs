@@ -271,7 +271,7 @@ fn trimmed_pairs(
         if !vis {
             continue;
         }
-        if let Some(&j) = index.nearest(&p, 1).first() {
+        if let Some((j, _)) = index.nearest_one(&p) {
             pairs.push((*v, target.points[j], (target.points[j] - p).norm()));
         }
     }
@@ -288,7 +288,7 @@ fn trimmed_pairs(
             .points
             .iter()
             .filter_map(|t| {
-                let &k = vindex.nearest(t, 1).first()?;
+                let (k, _) = vindex.nearest_one(t)?;
                 Some((rest[seen[k]], *t, (seen_posed[k] - t).norm()))
             })
             .collect();

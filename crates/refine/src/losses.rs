@@ -5,7 +5,7 @@
 
 use nalgebra::{Point3, Vector3};
 use universal6d_core::Intrinsics;
-use universal6d_features3d::PointIndex;
+use universal6d_features3d::{KdTree, PointIndex};
 use universal6d_render::{SoftSilhouette, SoftSilhouetteParams};
 
 use crate::RefineError;
@@ -72,16 +72,18 @@ pub fn chamfer_loss(
     let mut value = 0.0;
     if !target.is_empty() && !p.is_empty() {
         let m = target.len() as f64;
-        let soa = Soa::new(p);
+        let vertices = KdTree::new(p);
         for t in target {
-            let (j, d2) = soa.nearest(t);
+            let Some((j, d2)) = vertices.nearest_one(t) else {
+                continue;
+            };
             value += d2 / (m * s2);
             grad[j] += 2.0 * (p[j] - t) / (m * s2);
         }
         let vis: Vec<usize> = (0..p.len()).filter(|&i| facing[i]).collect();
         let nv = vis.len() as f64;
         for &i in &vis {
-            if let Some(&j) = index.nearest(&p[i], 1).first() {
+            if let Some((j, _)) = index.nearest_one(&p[i]) {
                 let d = p[i] - target[j];
                 value += d.norm_squared() / (nv * s2);
                 grad[i] += 2.0 * d / (nv * s2);
@@ -89,65 +91,6 @@ pub fn chamfer_loss(
         }
     }
     (value, grad)
-}
-
-/// Points as coordinate columns, for brute-force nearest-point queries the
-/// compiler can vectorise.
-struct Soa {
-    x: Vec<f64>,
-    y: Vec<f64>,
-    z: Vec<f64>,
-}
-
-/// Lanes of the nearest-point scan.
-const LANES: usize = 4;
-
-impl Soa {
-    fn new(p: &[Point3<f64>]) -> Self {
-        Self {
-            x: p.iter().map(|q| q.x).collect(),
-            y: p.iter().map(|q| q.y).collect(),
-            z: p.iter().map(|q| q.z).collect(),
-        }
-    }
-
-    /// The first index of the nearest point to `t` and its squared
-    /// distance: the same as a sequential scan keeping the first minimum
-    /// (`dx² + dy² + dz²`, the same arithmetic as `norm_squared`), as each
-    /// lane keeps its first minimum and ties between lanes go to the
-    /// lower index.
-    fn nearest(&self, t: &Point3<f64>) -> (usize, f64) {
-        let n = self.x.len();
-        let (mut best, mut at) = ([f64::INFINITY; LANES], [0usize; LANES]);
-        let full = n - n % LANES;
-        for base in (0..full).step_by(LANES) {
-            for l in 0..LANES {
-                let j = base + l;
-                let (dx, dy, dz) = (self.x[j] - t.x, self.y[j] - t.y, self.z[j] - t.z);
-                let d = dx * dx + dy * dy + dz * dz;
-                if d < best[l] {
-                    best[l] = d;
-                    at[l] = j;
-                }
-            }
-        }
-        let (mut j, mut d) = (0usize, f64::INFINITY);
-        for l in 0..LANES {
-            if best[l] < d || (best[l] == d && at[l] < j) {
-                d = best[l];
-                j = at[l];
-            }
-        }
-        for k in full..n {
-            let (dx, dy, dz) = (self.x[k] - t.x, self.y[k] - t.y, self.z[k] - t.z);
-            let dk = dx * dx + dy * dy + dz * dz;
-            if dk < d {
-                d = dk;
-                j = k;
-            }
-        }
-        (j, d)
-    }
 }
 
 /// Universal alignment loss `L_g = ½ mean |p_i − t|² / s²` over the feature
@@ -185,31 +128,4 @@ pub fn pose_losses(p: &[Point3<f64>], p0: &[Point3<f64>], s: f64) -> (Grad, Grad
     let lce = centre.norm_squared() / s2;
     let gce = vec![2.0 * centre / (n * s2); p.len()];
     ((lp, gp), (lce, gce))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use proptest::prelude::*;
-
-    proptest! {
-        /// The lane scan equals a sequential first-minimum scan, ties (here
-        /// repeated points) included.
-        #[test]
-        fn the_lane_scan_is_the_sequential_scan(
-            pts in proptest::collection::vec(proptest::array::uniform3(-4i8..4), 0..40),
-            t in proptest::array::uniform3(-40i8..40),
-        ) {
-            let p: Vec<Point3<f64>> = pts.iter().map(|q| Point3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2]))).collect();
-            let t = Point3::new(f64::from(t[0]) * 0.1, f64::from(t[1]) * 0.1, f64::from(t[2]) * 0.1);
-            let want = p
-                .iter()
-                .enumerate()
-                .map(|(j, q)| (j, (q - t).norm_squared()))
-                .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
-            let got = Soa::new(&p).nearest(&t);
-            prop_assert_eq!(got.0, want.0);
-            prop_assert_eq!(got.1.to_bits(), want.1.to_bits());
-        }
-    }
 }
