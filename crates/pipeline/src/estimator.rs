@@ -834,6 +834,39 @@ impl Estimator {
         })
     }
 
+    /// [`Estimator::fit_pair`] on every (reference map, rendering) pair, in
+    /// parallel (each result in its slot: the same on any thread count).
+    /// The stage times of the pairs, summed over threads, are scaled to
+    /// the wall time of the whole, so the stages still add up to it.
+    #[allow(clippy::too_many_arguments)]
+    fn fit_pairs(
+        &self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        tmap: &FeatureMap,
+        pairs: &[(&FeatureMap, &Rendering)],
+        known: Option<f64>,
+        timings: &mut Timings,
+    ) -> Result<Vec<Option<ViewPose>>, PipelineError> {
+        let t = Instant::now();
+        let fits = pairs
+            .par_iter()
+            .map(|(rmap, render)| {
+                let mut own = Timings::default();
+                self.fit_pair(frame, mask, tmap, rmap, render, known, &mut own)
+                    .map(|c| (c, own))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let wall = ms(t);
+        let (c, r) = fits.iter().fold((0.0, 0.0), |(c, r), (_, o)| {
+            (c + o.correspond_ms, r + o.ransac_ms)
+        });
+        let share = if c + r > 0.0 { wall / (c + r) } else { 0.0 };
+        timings.correspond_ms += c * share;
+        timings.ransac_ms += r * share;
+        Ok(fits.into_iter().map(|(c, _)| c).collect())
+    }
+
     /// Match, lift and fit one (target, reference rendering) pair. With a
     /// known scale (`known`: the reference's metric diagonal), the
     /// reference points are scaled to metres and fitted rigidly.
@@ -1125,10 +1158,11 @@ impl Estimator {
             .config
             .known_scale
             .then_some(reference.normalization.scale);
-        let mut current: Vec<Option<ViewPose>> = Vec::with_capacity(reference.views.len());
+        let pairs: Vec<(&FeatureMap, &Rendering)> =
+            reference.views.iter().map(|(_, r, m)| (m, r)).collect();
+        let mut current = self.fit_pairs(frame, mask, tmap, &pairs, known, timings)?;
         let mut diags: Vec<ViewDiagnostics> = Vec::with_capacity(reference.views.len());
-        for (plan, render0, rmap0) in &reference.views {
-            let c = self.fit_pair(frame, mask, tmap, rmap0, render0, known, timings)?;
+        for ((plan, _, _), c) in reference.views.iter().zip(&current) {
             diags.push(ViewDiagnostics {
                 azimuth_deg: plan.azimuth_deg,
                 confidences: vec![c.as_ref().map_or(0.0, |c| c.confidence)],
@@ -1136,7 +1170,6 @@ impl Estimator {
                 inliers: 0,
                 kept_iteration: 0,
             });
-            current.push(c);
         }
         for it in 1..self.config.iterations {
             let t = Instant::now();
@@ -1161,8 +1194,13 @@ impl Estimator {
                 renders.iter().map(|(_, r)| (&r.color, None)).collect();
             let maps = self.extract(&inputs)?;
             timings.features_ms += ms(t);
-            for ((vi, render), rmap) in renders.iter().zip(&maps) {
-                let next = self.fit_pair(frame, mask, tmap, rmap, render, known, timings)?;
+            let pairs: Vec<(&FeatureMap, &Rendering)> = maps
+                .iter()
+                .zip(&renders)
+                .map(|(m, (_, r))| (m, r))
+                .collect();
+            let fitted = self.fit_pairs(frame, mask, tmap, &pairs, known, timings)?;
+            for ((vi, _), next) in renders.iter().zip(fitted) {
                 diags[*vi]
                     .confidences
                     .push(next.as_ref().map_or(0.0, |n| n.confidence));
@@ -1261,8 +1299,11 @@ impl Estimator {
                 ..c.unscored()
             })
         };
+        // Hypotheses are scored and fitted independently: in parallel, each
+        // result in its own slot, so the outcome does not depend on the
+        // thread count.
         let mut scored = candidates
-            .iter()
+            .par_iter()
             .map(score)
             .collect::<Result<Vec<_>, _>>()?;
         let top = argmax(&scored).map(|i| candidates[i].view);
@@ -1272,10 +1313,10 @@ impl Estimator {
         }
         for v in bases {
             if let Some(c) = &views[v] {
-                for h in expansions(v, c, spins, &hyp, up) {
-                    scored.push(score(&h)?);
-                    candidates.push(h);
-                }
+                let more = expansions(v, c, spins, &hyp, up);
+                let more_scored = more.par_iter().map(score).collect::<Result<Vec<_>, _>>()?;
+                scored.extend(more_scored);
+                candidates.extend(more);
             }
         }
         if hyp.local_fit > 0 {
@@ -1286,17 +1327,27 @@ impl Estimator {
             order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
             let mut icp = IcpConfig::classical(8, hyp.two_sided_fit);
             icp.hidden_tolerance_m = hyp.visible_fit.then_some(hyp.depth_tolerance_m);
-            for &i in order.iter().take(hyp.local_fit) {
-                let stood = matches!(candidates[i].source, HypothesisSource::Upright { .. });
-                icp.fixed_axis = up
-                    .filter(|_| hyp.upright_fit && stood)
-                    .and_then(|n| Unit::try_new(n, 1e-9));
-                let fitted = icp_fit(&reference.mesh, &scored[i].pose, &points, &icp)?;
-                let mut h = score(&Candidate {
-                    pose: fitted,
-                    ..candidates[i]
-                })?;
-                h.fitted = true;
+            let fits = order
+                .iter()
+                .take(hyp.local_fit)
+                .collect::<Vec<_>>()
+                .par_iter()
+                .map(|&&i| {
+                    let stood = matches!(candidates[i].source, HypothesisSource::Upright { .. });
+                    let mut icp = icp;
+                    icp.fixed_axis = up
+                        .filter(|_| hyp.upright_fit && stood)
+                        .and_then(|n| Unit::try_new(n, 1e-9));
+                    let fitted = icp_fit(&reference.mesh, &scored[i].pose, &points, &icp)?;
+                    let mut h = score(&Candidate {
+                        pose: fitted,
+                        ..candidates[i]
+                    })?;
+                    h.fitted = true;
+                    Ok((i, h))
+                })
+                .collect::<Result<Vec<_>, PipelineError>>()?;
+            for (i, h) in fits {
                 scored[i] = h;
             }
         }
