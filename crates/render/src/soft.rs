@@ -403,45 +403,70 @@ impl SoftSilhouette {
                 self.coverage.len()
             )));
         }
-        let mut grad = vec![[0.0; 2]; verts.len()];
+        // Each triangle's edges once (a triangle indexing past `verts` is
+        // an error only if some pixel aggregates it).
+        let edges: Vec<Option<Edges>> = tris
+            .iter()
+            .map(|t| match t.map(|i| verts.get(i as usize)) {
+                [Some(&v0), Some(&v1), Some(&v2)] => Some(Edges::new([v0, v1, v2])),
+                _ => None,
+            })
+            .collect();
         let w = self.width as usize;
-        for (p, &g) in grad_coverage.iter().enumerate() {
-            if g == 0.0 {
-                continue;
-            }
-            let (Some(&a), Some(&b)) = (self.offsets.get(p), self.offsets.get(p + 1)) else {
-                continue;
-            };
-            let Some(list) = self.entries.get(a as usize..b as usize) else {
-                continue;
-            };
-            let px = [(p % w) as f64 + 0.5, (p / w) as f64 + 0.5];
-            for (j, &(f, d)) in list.iter().enumerate() {
-                // ∂S/∂D_j = Π_{i≠j} (1 − D_i)
-                let others: f64 = list
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| *i != j)
-                    .map(|(_, (_, di))| 1.0 - di)
-                    .product();
-                let Some(tri) = tris.get(f as usize) else {
-                    return Err(RenderError::SoftSilhouette(format!(
-                        "triangle {f} is missing from tris"
-                    )));
-                };
-                let [Some(&v0), Some(&v1), Some(&v2)] = tri.map(|i| verts.get(i as usize)) else {
-                    return Err(RenderError::SoftSilhouette(format!(
-                        "triangle {f} indexes past verts"
-                    )));
-                };
-                let (_, gd) = Edges::new([v0, v1, v2]).signed_dist_sq_grad(px);
-                let scale = g * others * d * (1.0 - d) / self.params.sigma;
-                for (c, &vi) in tri.iter().enumerate() {
-                    if let Some(gv) = grad.get_mut(vi as usize) {
-                        gv[0] += scale * gd[c][0];
-                        gv[1] += scale * gd[c][1];
+        let n = grad_coverage.len();
+        // Per band of rows, in parallel, the (vertex, ∂L/∂v) contributions
+        // in pixel order; summed below in that order, so the gradient is
+        // the same on any thread count.
+        let bands: Vec<Vec<(u32, [f64; 2])>> = (0..n.div_ceil(BAND * w))
+            .into_par_iter()
+            .map(|b| {
+                let mut out = Vec::new();
+                for p in (b * BAND * w)..((b + 1) * BAND * w).min(n) {
+                    let g = grad_coverage[p];
+                    if g == 0.0 {
+                        continue;
+                    }
+                    let (Some(&a), Some(&e)) = (self.offsets.get(p), self.offsets.get(p + 1))
+                    else {
+                        continue;
+                    };
+                    let Some(list) = self.entries.get(a as usize..e as usize) else {
+                        continue;
+                    };
+                    let px = [(p % w) as f64 + 0.5, (p / w) as f64 + 0.5];
+                    for (j, &(f, d)) in list.iter().enumerate() {
+                        // ∂S/∂D_j = Π_{i≠j} (1 − D_i)
+                        let others: f64 = list
+                            .iter()
+                            .enumerate()
+                            .filter(|(i, _)| *i != j)
+                            .map(|(_, (_, di))| 1.0 - di)
+                            .product();
+                        let Some(tri) = tris.get(f as usize) else {
+                            return Err(RenderError::SoftSilhouette(format!(
+                                "triangle {f} is missing from tris"
+                            )));
+                        };
+                        let Some(Some(edge)) = edges.get(f as usize) else {
+                            return Err(RenderError::SoftSilhouette(format!(
+                                "triangle {f} indexes past verts"
+                            )));
+                        };
+                        let (_, gd) = edge.signed_dist_sq_grad(px);
+                        let scale = g * others * d * (1.0 - d) / self.params.sigma;
+                        for (c, &vi) in tri.iter().enumerate() {
+                            out.push((vi, [scale * gd[c][0], scale * gd[c][1]]));
+                        }
                     }
                 }
+                Ok(out)
+            })
+            .collect::<Result<_, RenderError>>()?;
+        let mut grad = vec![[0.0; 2]; verts.len()];
+        for (vi, d) in bands.iter().flatten() {
+            if let Some(gv) = grad.get_mut(*vi as usize) {
+                gv[0] += d[0];
+                gv[1] += d[1];
             }
         }
         Ok(grad)
