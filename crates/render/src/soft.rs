@@ -421,8 +421,9 @@ impl SoftSilhouette {
             .into_par_iter()
             .map(|b| {
                 let mut out = Vec::new();
-                for p in (b * BAND * w)..((b + 1) * BAND * w).min(n) {
-                    let g = grad_coverage[p];
+                let first = b * BAND * w;
+                let band = &grad_coverage[first..((b + 1) * BAND * w).min(n)];
+                for (p, &g) in band.iter().enumerate().map(|(i, g)| (first + i, g)) {
                     if g == 0.0 {
                         continue;
                     }
