@@ -92,15 +92,38 @@ impl KdTree {
     }
 
     fn search_one(&self, node: usize, q: &[f64; 3], best: &mut (usize, f64)) {
-        match self.nodes[node] {
-            Node::Leaf { start, end } => {
-                for (p, i) in &self.points[start..end] {
+        self.descend(
+            node,
+            q,
+            best,
+            &|best: &(usize, f64)| best.1,
+            &|best, pts| {
+                for (p, i) in pts {
                     let d = dist2(p, q);
                     if before(d, *i, best.1, best.0) {
                         *best = (*i, d);
                     }
                 }
-            }
+            },
+        );
+    }
+
+    /// Depth-first search from `node`, the side of each split that holds
+    /// `q` first: `leaf` visits a leaf's points and updates `state`; the
+    /// far side is visited unless `bound(state)` (the squared distance a
+    /// point must not exceed to count) is below the squared distance to the
+    /// split plane. Every point beyond the plane is at least that far; an
+    /// equally near one may still have a lower id, so ties are visited.
+    fn descend<S>(
+        &self,
+        node: usize,
+        q: &[f64; 3],
+        state: &mut S,
+        bound: &impl Fn(&S) -> f64,
+        leaf: &impl Fn(&mut S, &[([f64; 3], usize)]),
+    ) {
+        match self.nodes[node] {
+            Node::Leaf { start, end } => leaf(state, &self.points[start..end]),
             Node::Inner {
                 axis,
                 split,
@@ -113,11 +136,9 @@ impl KdTree {
                 } else {
                     (right, left)
                 };
-                self.search_one(near, q, best);
-                // Every point beyond the plane is at least |delta| away; an
-                // equally near one may still have a lower id.
-                if delta * delta <= best.1 {
-                    self.search_one(far, q, best);
+                self.descend(near, q, state, bound, leaf);
+                if delta * delta <= bound(state) {
+                    self.descend(far, q, state, bound, leaf);
                 }
             }
         }
@@ -136,42 +157,25 @@ impl KdTree {
     }
 
     fn search_k(&self, node: usize, q: &[f64; 3], k: usize, best: &mut Vec<(f64, usize)>) {
-        match self.nodes[node] {
-            Node::Leaf { start, end } => {
-                for (p, i) in &self.points[start..end] {
-                    let d = dist2(p, q);
-                    let full = best.len() == k;
-                    if full && !best.last().is_some_and(|w| before(d, *i, w.0, w.1)) {
-                        continue;
-                    }
-                    let at = best.partition_point(|e| before(e.0, e.1, d, *i));
-                    best.insert(at, (d, *i));
-                    best.truncate(k);
-                }
+        let bound = |best: &Vec<(f64, usize)>| {
+            if best.len() < k {
+                f64::INFINITY
+            } else {
+                best.last().map_or(f64::INFINITY, |w| w.0)
             }
-            Node::Inner {
-                axis,
-                split,
-                left,
-                right,
-            } => {
-                let delta = q[axis] - split;
-                let (near, far) = if delta <= 0.0 {
-                    (left, right)
-                } else {
-                    (right, left)
-                };
-                self.search_k(near, q, k, best);
-                let bound = if best.len() < k {
-                    f64::INFINITY
-                } else {
-                    best.last().map_or(f64::INFINITY, |w| w.0)
-                };
-                if delta * delta <= bound {
-                    self.search_k(far, q, k, best);
+        };
+        self.descend(node, q, best, &bound, &|best, pts| {
+            for (p, i) in pts {
+                let d = dist2(p, q);
+                let full = best.len() == k;
+                if full && !best.last().is_some_and(|w| before(d, *i, w.0, w.1)) {
+                    continue;
                 }
+                let at = best.partition_point(|e| before(e.0, e.1, d, *i));
+                best.insert(at, (d, *i));
+                best.truncate(k);
             }
-        }
+        });
     }
 
     /// The points within `radius` of `q` (squared distance at most
