@@ -34,6 +34,10 @@
 //!    score wins. With hypotheses off, the most confident view wins, as in
 //!    the paper.
 //!
+//!    The views' pairs (step 2, and step 3's re-rendered ones) and the
+//!    hypotheses' scores and fits run in parallel (rayon); each result keeps
+//!    its slot, so an estimate does not depend on the thread count.
+//!
 //! 5. optionally the refinement of 3.3 ([`EstimatorBuilder::refinement`],
 //!    [`Estimator::refine`]; any [`PoseRefiner`] through
 //!    [`EstimatorBuilder::refiner`]): Adam on pose, per-axis scale and deformation
