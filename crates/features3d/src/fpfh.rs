@@ -6,39 +6,9 @@ use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 use crate::kdtree::KdTree;
 use crate::{Features3dError, PointFeatureExtractor, PointFeatures};
 
-/// A spatial index over a point set (a [`KdTree`]): exact, with ties
-/// between equally near points going to the lower id.
-#[derive(Debug)]
-pub struct PointIndex {
-    tree: KdTree,
-}
-
-impl PointIndex {
-    /// Indexes `points` (their positions in the slice are the returned ids).
-    /// Points with a non-finite coordinate are left out: no query returns
-    /// them.
-    pub fn new(points: &[Point3<f64>]) -> Self {
-        Self {
-            tree: KdTree::new(points),
-        }
-    }
-
-    /// The `k` nearest points to `q` (ids, nearest first; ties by id).
-    pub fn nearest(&self, q: &Point3<f64>, k: usize) -> Vec<usize> {
-        self.tree.nearest(q, k)
-    }
-
-    /// The nearest point to `q` and its squared distance (ties to the
-    /// lower id); `None` without points or for a non-finite `q`.
-    pub fn nearest_one(&self, q: &Point3<f64>) -> Option<(usize, f64)> {
-        self.tree.nearest_one(q)
-    }
-
-    /// Points within `radius` of `q` (ids ascending).
-    pub fn within(&self, q: &Point3<f64>, radius: f64) -> Vec<usize> {
-        self.tree.within(q, radius)
-    }
-}
+/// A spatial index over a point set: the exact [`KdTree`], under the name
+/// the rest of the workspace uses.
+pub type PointIndex = KdTree;
 
 /// Unit normals from the PCA of each point's `k` nearest neighbours (the
 /// covariance's smallest eigenvector), oriented towards `viewpoint`.

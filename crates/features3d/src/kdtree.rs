@@ -191,28 +191,14 @@ impl KdTree {
     }
 
     fn search_within(&self, node: usize, q: &[f64; 3], r2: f64, out: &mut Vec<usize>) {
-        match self.nodes[node] {
-            Node::Leaf { start, end } => out.extend(
-                self.points[start..end]
-                    .iter()
+        // Beyond a split farther than the radius, no point is in the ball.
+        self.descend(node, q, out, &|_: &Vec<usize>| r2, &|out, pts| {
+            out.extend(
+                pts.iter()
                     .filter(|(p, _)| dist2(p, q) <= r2)
                     .map(|(_, i)| *i),
-            ),
-            Node::Inner {
-                axis,
-                split,
-                left,
-                right,
-            } => {
-                let delta = q[axis] - split;
-                if delta <= 0.0 || delta * delta <= r2 {
-                    self.search_within(left, q, r2, out);
-                }
-                if delta >= 0.0 || delta * delta <= r2 {
-                    self.search_within(right, q, r2, out);
-                }
-            }
-        }
+            );
+        });
     }
 }
 

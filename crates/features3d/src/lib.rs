@@ -10,7 +10,7 @@
 //!   Sync`): points (+ optional normals) → per-point features `N x C`;
 //! * [`Fpfh`]: Fast Point Feature Histograms (Rusu et al. 2009), 33-d, with
 //!   normals from neighbourhood PCA ([`estimate_normals`]) and radii relative
-//!   to the object's size, on an exact k-d tree ([`KdTree`], behind
+//!   to the object's size, on an exact k-d tree ([`KdTree`], also named
 //!   [`PointIndex`]);
 //! * `OnnxPointNet` (feature `onnx`): any ONNX point network with input
 //!   `[1, N, 3]` or `[1, 3, N]` and per-point outputs;

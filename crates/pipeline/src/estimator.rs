@@ -1327,12 +1327,9 @@ impl Estimator {
             order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
             let mut icp = IcpConfig::classical(8, hyp.two_sided_fit);
             icp.hidden_tolerance_m = hyp.visible_fit.then_some(hyp.depth_tolerance_m);
-            let fits = order
-                .iter()
-                .take(hyp.local_fit)
-                .collect::<Vec<_>>()
+            let fits = order[..hyp.local_fit.min(order.len())]
                 .par_iter()
-                .map(|&&i| {
+                .map(|&i| {
                     let stood = matches!(candidates[i].source, HypothesisSource::Upright { .. });
                     let mut icp = icp;
                     icp.fixed_axis = up

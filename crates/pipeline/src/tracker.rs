@@ -873,7 +873,7 @@ impl Tracker {
             let p = k.unproject_pixel(u, v, f64::from(d));
             index
                 .nearest_one(&p)
-                .is_some_and(|(j, _)| (posed[j] - p).norm() <= gate)
+                .is_some_and(|(_, d2)| d2.sqrt() <= gate)
         });
         if near.count() < crate::MIN_MASK_PX {
             return Ok(None);
@@ -916,7 +916,7 @@ impl Tracker {
             t.points.retain(|p| {
                 index
                     .nearest_one(p)
-                    .is_some_and(|(j, _)| (posed[j] - p).norm() <= gate)
+                    .is_some_and(|(_, d2)| d2.sqrt() <= gate)
             });
             t
         });

@@ -271,8 +271,8 @@ fn trimmed_pairs(
         if !vis {
             continue;
         }
-        if let Some((j, _)) = index.nearest_one(&p) {
-            pairs.push((*v, target.points[j], (target.points[j] - p).norm()));
+        if let Some((j, d2)) = index.nearest_one(&p) {
+            pairs.push((*v, target.points[j], d2.sqrt()));
         }
     }
     if pairs.len() < 3 {
@@ -288,8 +288,8 @@ fn trimmed_pairs(
             .points
             .iter()
             .filter_map(|t| {
-                let (k, _) = vindex.nearest_one(t)?;
-                Some((rest[seen[k]], *t, (seen_posed[k] - t).norm()))
+                let (k, d2) = vindex.nearest_one(t)?;
+                Some((rest[seen[k]], *t, d2.sqrt()))
             })
             .collect();
         kept.extend(trimmed(&back));

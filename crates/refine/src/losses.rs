@@ -5,7 +5,7 @@
 
 use nalgebra::{Point3, Vector3};
 use universal6d_core::Intrinsics;
-use universal6d_features3d::{KdTree, PointIndex};
+use universal6d_features3d::PointIndex;
 use universal6d_render::{SoftSilhouette, SoftSilhouetteParams};
 
 use crate::RefineError;
@@ -72,7 +72,7 @@ pub fn chamfer_loss(
     let mut value = 0.0;
     if !target.is_empty() && !p.is_empty() {
         let m = target.len() as f64;
-        let vertices = KdTree::new(p);
+        let vertices = PointIndex::new(p);
         for t in target {
             let Some((j, d2)) = vertices.nearest_one(t) else {
                 continue;
@@ -83,9 +83,9 @@ pub fn chamfer_loss(
         let vis: Vec<usize> = (0..p.len()).filter(|&i| facing[i]).collect();
         let nv = vis.len() as f64;
         for &i in &vis {
-            if let Some((j, _)) = index.nearest_one(&p[i]) {
+            if let Some((j, d2)) = index.nearest_one(&p[i]) {
                 let d = p[i] - target[j];
-                value += d.norm_squared() / (nv * s2);
+                value += d2 / (nv * s2);
                 grad[i] += 2.0 * d / (nv * s2);
             }
         }
