@@ -1,5 +1,6 @@
 //! Criterion benchmarks of the CPU rasterizer (640x480, 20k triangles) and
-//! the soft silhouette (128x128 crop, a 1.4k-triangle mesh).
+//! the soft silhouette (128x128 crop, a 1.4k-triangle mesh; and the
+//! refinement's 64x64 crop of a 400-triangle proxy).
 
 #![allow(missing_docs, clippy::unwrap_used)]
 
@@ -68,6 +69,27 @@ fn bench(c: &mut Criterion) {
     c.bench_function("soft_silhouette_128x128_1440_tris", |b| {
         b.iter(|| {
             SoftSilhouette::new(black_box(&verts), &small.triangles, 128, 128, params).unwrap()
+        })
+    });
+    // The refinement's setting: a 400-triangle proxy filling a 64 x 64
+    // mask crop, sigma 1, the 8 nearest, epsilon 1e-4.
+    let proxy = uv_sphere(0.5, 11, 20);
+    let kp = Intrinsics::new(160.0, 160.0, 32.0, 32.0, 64, 64).unwrap();
+    let pverts: Vec<[f64; 2]> = proxy
+        .positions
+        .iter()
+        .map(|p| {
+            let (u, v) = kp
+                .project(&pc.apply(&Point3::from(p.coords.cast::<f64>())))
+                .unwrap();
+            [u, v]
+        })
+        .collect();
+    let refine_params = SoftSilhouetteParams::new(1.0, 8, 1e-4);
+    c.bench_function("soft_silhouette_64x64_400_tris", |b| {
+        b.iter(|| {
+            SoftSilhouette::new(black_box(&pverts), &proxy.triangles, 64, 64, refine_params)
+                .unwrap()
         })
     });
     let s = SoftSilhouette::new(&verts, &small.triangles, 128, 128, params).unwrap();
