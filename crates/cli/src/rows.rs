@@ -400,9 +400,14 @@ pub(crate) fn rows(
         one_sided.two_sided_fit = false;
         one_sided.visible_fit = false;
         one_sided.upright_fit = false;
+        best4.size_refit = false;
+        one_sided.size_refit = false;
         let mut two_sided = HypothesisConfig::default();
         two_sided.visible_fit = false;
         two_sided.upright_fit = false;
+        two_sided.size_refit = false;
+        let mut visible_fit = HypothesisConfig::default();
+        visible_fit.size_refit = false;
         let mut upright_fit = HypothesisConfig::default();
         upright_fit.upright_fit = true;
         let steps = [
@@ -430,9 +435,14 @@ pub(crate) fn rows(
             ),
             (two_sided, UprightConfig::default(), "+ two-sided local fit"),
             (
+                visible_fit,
+                UprightConfig::default(),
+                "+ occlusion-aware local fit",
+            ),
+            (
                 HypothesisConfig::default(),
                 UprightConfig::default(),
-                "+ occlusion-aware local fit (default)",
+                "+ the winner refitted at the target's size (default)",
             ),
             (
                 upright_fit,

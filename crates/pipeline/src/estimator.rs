@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use universal6d_core::{Category, Mask, Mesh, RgbImage, RgbdFrame, Sim3};
 use universal6d_correspond::{CorrespondError, PairConfig, correspond_pair};
 use universal6d_features2d::{CropRect, FeatureExtractor, FeatureMap, fuse};
-use universal6d_refine::{IcpConfig, PoseRefiner, RefineTarget, icp_fit};
+use universal6d_refine::{IcpConfig, PoseRefiner, RefineTarget, icp_fit, size_matched};
 use universal6d_registration::support_plane;
 use universal6d_registration::{
     Correspondence, RansacConfig, RansacUmeyama, RegistrationError, Solver,
@@ -1319,23 +1319,23 @@ impl Estimator {
                 candidates.extend(more);
             }
         }
+        let key = |h: &Hypothesis| h.compare.map_or(f64::NEG_INFINITY, |c| c.score());
+        let mut points = None;
         if hyp.local_fit > 0 {
-            let mut points = RefineTarget::from_frame(frame, mask, 64, 300)?;
-            points.known_scale = self.config.known_scale;
+            let mut target = RefineTarget::from_frame(frame, mask, 64, 300)?;
+            target.known_scale = self.config.known_scale;
+            let points = &*points.insert(target);
             let mut order: Vec<usize> = (0..scored.len()).collect();
-            let key = |i: &usize| scored[*i].compare.map_or(f64::NEG_INFINITY, |c| c.score());
-            order.sort_by(|a, b| key(b).total_cmp(&key(a)).then(a.cmp(b)));
-            let mut icp = IcpConfig::classical(8, hyp.two_sided_fit);
-            icp.hidden_tolerance_m = hyp.visible_fit.then_some(hyp.depth_tolerance_m);
+            order.sort_by(|a, b| key(&scored[*b]).total_cmp(&key(&scored[*a])).then(a.cmp(b)));
             let fits = order[..hyp.local_fit.min(order.len())]
                 .par_iter()
                 .map(|&i| {
                     let stood = matches!(candidates[i].source, HypothesisSource::Upright { .. });
-                    let mut icp = icp;
+                    let mut icp = hypothesis_fit(&hyp);
                     icp.fixed_axis = up
                         .filter(|_| hyp.upright_fit && stood)
                         .and_then(|n| Unit::try_new(n, 1e-9));
-                    let fitted = icp_fit(&reference.mesh, &scored[i].pose, &points, &icp)?;
+                    let fitted = icp_fit(&reference.mesh, &scored[i].pose, points, &icp)?;
                     let mut h = score(&Candidate {
                         pose: fitted,
                         ..candidates[i]
@@ -1349,6 +1349,24 @@ impl Estimator {
             }
         }
         let chosen = argmax(&scored).unwrap_or(chosen);
+        // The winner refitted from a start at the target's size, kept if it
+        // scores higher (`HypothesisConfig::size_refit`).
+        if let Some(points) = points.as_ref().filter(|p| hyp.size_refit && !p.known_scale) {
+            let pose = &scored[chosen].pose;
+            if let Some((start, _)) =
+                size_matched(&reference.mesh, pose, points, hyp.depth_tolerance_m)?
+            {
+                let refit = icp_fit(&reference.mesh, &start, points, &hypothesis_fit(&hyp))?;
+                let mut h = score(&Candidate {
+                    pose: refit,
+                    ..candidates[chosen]
+                })?;
+                if key(&h) > key(&scored[chosen]) {
+                    h.fitted = true;
+                    scored[chosen] = h;
+                }
+            }
+        }
         timings.scoring_ms += ms(t);
         Ok((candidates, scored, chosen))
     }
@@ -1365,6 +1383,15 @@ impl Estimator {
             .map(|(mask, reference)| self.estimate(frame, mask, reference))
             .collect()
     }
+}
+
+/// The short scaled ICP that fits hypotheses to the target's depth points
+/// (8 rounds; [`HypothesisConfig::two_sided_fit`] and
+/// [`HypothesisConfig::visible_fit`]).
+fn hypothesis_fit(hyp: &crate::HypothesisConfig) -> IcpConfig {
+    let mut icp = IcpConfig::classical(8, hyp.two_sided_fit);
+    icp.hidden_tolerance_m = hyp.visible_fit.then_some(hyp.depth_tolerance_m);
+    icp
 }
 
 /// Milliseconds since `t`.

@@ -271,6 +271,18 @@ pub struct HypothesisConfig {
     /// robust-pose work. For objects known to stand on the plane, turn it
     /// on.
     pub upright_fit: bool,
+    /// Fit the winning hypothesis once more, from a start rescaled so that
+    /// the surface it shows spreads as far as the target's depth points
+    /// ([`universal6d_refine::size_matched`]), and keep that fit when it
+    /// scores higher. A fit started at half the object's size can stay
+    /// there: every vertex finds target points near it, and the trimming
+    /// drops the points its outline misses. One more render, fit and score
+    /// per object. Not in the paper. On held-out synthetic scenes (seeds
+    /// 300-329 and 200-209, 151 objects) the coarse stage's IoU50 went
+    /// 78.9 → 83.0 and 10°5cm 75.7 → 79.0 on the first set, and the full
+    /// method's IoU50 86.1 → 89.3 and 90.9 → 96.1; see the robust-pose
+    /// closing note for every column.
+    pub size_refit: bool,
 }
 
 impl HypothesisConfig {
@@ -294,6 +306,7 @@ impl HypothesisConfig {
         two_sided_fit: false,
         visible_fit: false,
         upright_fit: false,
+        size_refit: false,
     };
 
     /// The hypotheses and scoring of the first release: every view and 7
@@ -324,6 +337,7 @@ impl Default for HypothesisConfig {
             two_sided_fit: true,
             visible_fit: true,
             upright_fit: false,
+            size_refit: true,
             ..Self::SPINS_ONLY
         }
     }

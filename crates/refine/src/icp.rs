@@ -2,9 +2,10 @@
 //! target's depth points, started from the coarse pose.
 
 use nalgebra::{Point3, Unit, Vector3};
-use universal6d_core::{Mesh, Sim3};
+use universal6d_core::{DepthImage, Mesh, Sim3};
 use universal6d_features3d::PointIndex;
 use universal6d_registration::Umeyama;
+use universal6d_render::CpuRasterizer;
 
 use crate::{RefineError, RefineTarget, may_be_hidden, visible_vertices};
 
@@ -142,6 +143,82 @@ pub fn icp_fit(
     cfg: &IcpConfig,
 ) -> Result<Sim3, RefineError> {
     icp_rounds(mesh, coarse, target, cfg, false).map(|(pose, _)| pose)
+}
+
+/// A start whose size matches the target's: `pose` rescaled so that the
+/// surface it shows in the target's crop spreads as far as the target's
+/// depth points do, and moved onto their centroid (the rotation is kept).
+///
+/// A fit started at half the object's size can stay there: its vertices
+/// all find target points near them, and the trimming drops the target
+/// points its outline misses. This start lets such a hypothesis compete at
+/// the right size.
+///
+/// The shown surface is the posed mesh's depth in the crop
+/// ([`RefineTarget::intrinsics`]), back-projected at each covered pixel the
+/// observed depth does not excuse: pixels inside the mask, and pixels
+/// outside it whose observed surface lies behind the rendered one (the
+/// object would be seen there). Covered pixels outside the mask that may be
+/// hidden ([`may_be_hidden`] within `hidden_tolerance_m`), or that have no
+/// observed depth (beyond the frame, a sensor hole), are left out: the
+/// target's points cannot have them either. Both clouds sample the image
+/// evenly, and the spread is the RMS distance to the centroid.
+///
+/// Returns the pose and the ratio of the spreads (target over shown), or
+/// `None` with fewer than 3 shown pixels or target points, or a zero spread.
+///
+/// # Errors
+/// Rendering errors (invalid intrinsics).
+pub fn size_matched(
+    mesh: &Mesh,
+    pose: &Sim3,
+    target: &RefineTarget,
+    hidden_tolerance_m: f64,
+) -> Result<Option<(Sim3, f64)>, RefineError> {
+    let k = &target.intrinsics;
+    let vb = CpuRasterizer::default().rasterize(mesh, pose, k)?;
+    let w = k.width as usize;
+    let mut shown = Vec::new();
+    for (i, &z) in vb.depth.as_slice().iter().enumerate() {
+        if !DepthImage::is_valid_depth(z) {
+            continue;
+        }
+        let z = f64::from(z);
+        let in_mask = target.mask.get(i).copied().unwrap_or(false);
+        let observed = target.depth.get(i).copied().unwrap_or(0.0);
+        let excused =
+            !DepthImage::is_valid_depth(observed) || may_be_hidden(observed, z, hidden_tolerance_m);
+        if in_mask || !excused {
+            shown.push(k.unproject_pixel((i % w) as u32, (i / w) as u32, z));
+        }
+    }
+    let (Some((c_shown, r_shown)), Some((c_target, r_target))) =
+        (spread(&shown), spread(&target.points))
+    else {
+        return Ok(None);
+    };
+    if !(r_shown > 0.0 && r_target > 0.0) {
+        return Ok(None);
+    }
+    let ratio = r_target / r_shown;
+    // p' = c_target + ratio (p − c_shown) for every posed point p.
+    let moved = Sim3 {
+        rotation: pose.rotation,
+        translation: pose.translation * ratio + (c_target.coords - c_shown.coords * ratio),
+        scale: pose.scale * ratio,
+    };
+    Ok(Some((moved, ratio)))
+}
+
+/// Centroid and RMS distance to it; `None` below 3 points.
+fn spread(points: &[Point3<f64>]) -> Option<(Point3<f64>, f64)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let c = Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n);
+    let r = (points.iter().map(|p| (p - c).norm_squared()).sum::<f64>() / n).sqrt();
+    Some((c, r))
 }
 
 /// [`icp_refine`] with its loss: the trimmed mean nearest-point distance

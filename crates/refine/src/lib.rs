@@ -55,7 +55,7 @@ mod problem;
 
 pub use icp::{
     ICP_DAMPING, IcpConfig, SurfaceSamples, Visibility, icp_fit, icp_point_to_plane,
-    icp_point_to_plane_within, icp_refine, icp_refine_two_sided, target_normals,
+    icp_point_to_plane_within, icp_refine, icp_refine_two_sided, size_matched, target_normals,
 };
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;

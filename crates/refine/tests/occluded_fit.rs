@@ -10,17 +10,8 @@
 mod common;
 
 use nalgebra::{Rotation3, Vector3};
-use universal6d_core::{Category, Mask, Sim3};
+use universal6d_core::{Category, Sim3};
 use universal6d_refine::{IcpConfig, icp_fit};
-
-/// The mask without the left `fraction` of its column span.
-fn cut_left(m: &Mask, fraction: f64) -> Mask {
-    let (u0, _, u1, _) = m.bounding_box().unwrap();
-    let cut = u0 + (f64::from(u1 - u0) * fraction).round() as u32;
-    Mask::from_fn(m.width(), m.height(), |u, v| {
-        u >= cut && m.get(u, v).copied().unwrap_or(false)
-    })
-}
 
 #[test]
 fn leaving_out_maybe_hidden_vertices_keeps_a_truncated_fit_in_place() {
@@ -32,7 +23,7 @@ fn leaving_out_maybe_hidden_vertices_keeps_a_truncated_fit_in_place() {
             3,
             Rotation3::from_euler_angles(2.2 + 0.3 * i as f64, 0.4, 0.1 * i as f64),
             Vector3::new(0.03, -0.02, 0.7),
-            |m| cut_left(m, 0.35),
+            |m| common::cut_left(m, 0.35),
         );
         let mut cfg = IcpConfig::default();
         cfg.iterations = 8;

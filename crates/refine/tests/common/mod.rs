@@ -29,3 +29,14 @@ pub fn own_depth(
     let target = RefineTarget::from_frame(&frame, &mask(&r.mask), 64, 300).unwrap();
     (mesh, gt, target)
 }
+
+/// The mask without the left `fraction` of its column span (a truncated
+/// mask, as `eval`'s `occlude=` perturbation makes).
+#[allow(dead_code)] // not every test file uses it
+pub fn cut_left(m: &Mask, fraction: f64) -> Mask {
+    let (u0, _, u1, _) = m.bounding_box().unwrap();
+    let cut = u0 + (f64::from(u1 - u0) * fraction).round() as u32;
+    Mask::from_fn(m.width(), m.height(), |u, v| {
+        u >= cut && m.get(u, v).copied().unwrap_or(false)
+    })
+}
