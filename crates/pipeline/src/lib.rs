@@ -31,8 +31,9 @@
 //!    the reference views' features at the same surface points (what tells
 //!    a keyboard from the back of a lid, at no extra forward pass) and a
 //!    soft upright prior ([`HypothesisConfig`], [`CompareScore`]); the best
-//!    score wins. With hypotheses off, the most confident view wins, as in
-//!    the paper.
+//!    score wins, after one more fit from a start at the target's size
+//!    ([`HypothesisConfig::size_refit`]). With hypotheses off, the most
+//!    confident view wins, as in the paper.
 //!
 //!    The views' pairs (step 2, and step 3's re-rendered ones) and the
 //!    hypotheses' scores and fits run in parallel (rayon); each result keeps

@@ -298,7 +298,11 @@ fn icp_rounds(
 
 /// Whether the posed point `p` lands in the crop outside the target mask
 /// where the observed depth is in front of it or at its depth (within
-/// `tolerance`): it may be hidden there.
+/// `tolerance`): it may be hidden there. Unlike the refinement's rule
+/// ([`RefineTarget::ignore_hidden`]), a point beyond the frame is not: there
+/// nothing would contradict a wrong hypothesis that slid out of the image
+/// (on held-out scenes a laptop cut by the border went from 6° to 73° off
+/// when its fit could).
 fn maybe_hidden(target: &RefineTarget, p: &Point3<f64>, tolerance: f64) -> bool {
     let k = &target.intrinsics;
     let Some((x, y)) = k.project(p) else {

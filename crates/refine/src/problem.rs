@@ -84,6 +84,11 @@ pub struct RefineTarget {
     /// does not count them and the Chamfer term does not pull visible
     /// vertices that land on them.
     pub ignore: Vec<bool>,
+    /// Crop pixels beyond the frame's border, row-major (empty: none):
+    /// nothing is observed there, so the object may extend into them (an
+    /// object cut off by the border). [`RefineTarget::ignore_hidden`]
+    /// treats them as hidden.
+    pub beyond_frame: Vec<bool>,
     /// The reference's metric size is known (it is this very object's CAD
     /// model, in metres): refiners keep the coarse scale and the mesh's
     /// shape, and fit the rigid pose only. `false` from
@@ -111,6 +116,10 @@ impl RefineTarget {
         let (intrinsics, window) = crop_intrinsics(frame.intrinsics(), bbox, 0.15, size)?;
         let crop = mask.resample_window(window, size, false);
         let depth = frame.depth().resample_window(window, size, 0.0).into_vec();
+        let (w, h) = mask.size();
+        let beyond_frame = Mask::from_fn(w, h, |_, _| false)
+            .resample_window(window, size, true)
+            .into_vec();
         let eroded = mask.grown(-2);
         let mut pts = frame.masked_points(&eroded)?;
         if pts.len() < 10 {
@@ -129,8 +138,14 @@ impl RefineTarget {
             mask: crop.as_slice().to_vec(),
             depth,
             ignore: Vec::new(),
+            beyond_frame,
             known_scale: false,
         })
+    }
+
+    /// Whether crop pixel `i` lies beyond the frame's border.
+    pub fn is_beyond_frame(&self, i: usize) -> bool {
+        self.beyond_frame.get(i).copied().unwrap_or(false)
     }
 
     /// Marks the crop pixels outside the mask where the object rendered at
@@ -138,8 +153,9 @@ impl RefineTarget {
     /// 0 where empty) is not contradicted by the observed depth
     /// ([`RefineTarget::depth`]): the observed surface is in front of the
     /// rendered one or at its depth (within `tolerance` metres), so an
-    /// occluder or a truncated mask may hide it there. A rendered pixel
-    /// whose observed surface lies behind it, or that has no depth, stays a
+    /// occluder or a truncated mask may hide it there; so may a pixel beyond
+    /// the frame ([`RefineTarget::beyond_frame`]). A rendered pixel whose
+    /// observed surface lies behind it, or that has no depth, stays a
     /// background pixel.
     ///
     /// # Errors
@@ -163,8 +179,10 @@ impl RefineTarget {
             .mask
             .iter()
             .zip(rendered.as_slice().iter().zip(&self.depth))
-            .map(|(&m, (&r, &o))| {
-                !m && DepthImage::is_valid_depth(r) && may_be_hidden(o, f64::from(r), tolerance)
+            .enumerate()
+            .map(|(i, (&m, (&r, &o)))| {
+                !m && DepthImage::is_valid_depth(r)
+                    && (self.is_beyond_frame(i) || may_be_hidden(o, f64::from(r), tolerance))
             })
             .collect();
         Ok(())

@@ -226,6 +226,7 @@ fn total_gradient_matches_finite_differences_for_every_parameter() {
             .collect(),
         depth: Vec::new(),
         ignore: Vec::new(),
+        beyond_frame: Vec::new(),
         known_scale: false,
     };
     let cfg = {
