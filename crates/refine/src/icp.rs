@@ -162,7 +162,10 @@ pub fn icp_fit(
 /// hidden ([`may_be_hidden`] within `hidden_tolerance_m`), or that have no
 /// observed depth (beyond the frame, a sensor hole), are left out: the
 /// target's points cannot have them either. Both clouds sample the image
-/// evenly, and the spread is the RMS distance to the centroid.
+/// evenly, and the spread is the median distance to the centroid: the
+/// flying pixels of a real sensor's depth edges inflate an RMS spread (on
+/// the real REAL275 frame, a bottle's refit came out at 1.2 times its size
+/// with it, and 10° off after refinement against 7° before).
 ///
 /// Returns the pose and the ratio of the spreads (target over shown), or
 /// `None` with fewer than 3 shown pixels or target points, or a zero spread.
@@ -210,15 +213,16 @@ pub fn size_matched(
     Ok(Some((moved, ratio)))
 }
 
-/// Centroid and RMS distance to it; `None` below 3 points.
+/// Centroid and median distance to it; `None` below 3 points.
 fn spread(points: &[Point3<f64>]) -> Option<(Point3<f64>, f64)> {
     if points.len() < 3 {
         return None;
     }
     let n = points.len() as f64;
     let c = Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n);
-    let r = (points.iter().map(|p| (p - c).norm_squared()).sum::<f64>() / n).sqrt();
-    Some((c, r))
+    let mut d: Vec<f64> = points.iter().map(|p| (p - c).norm()).collect();
+    d.sort_by(f64::total_cmp);
+    Some((c, d[d.len() / 2]))
 }
 
 /// [`icp_refine`] with its loss: the trimmed mean nearest-point distance

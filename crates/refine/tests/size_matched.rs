@@ -11,7 +11,7 @@
 mod common;
 
 use nalgebra::{Rotation3, Vector3};
-use universal6d_core::{Category, Mask, Sim3};
+use universal6d_core::{Mask, Sim3};
 use universal6d_refine::size_matched;
 
 const TOLERANCE_M: f64 = 0.02;
@@ -96,16 +96,9 @@ fn pixels_the_depth_may_hide_do_not_shrink_a_truncated_target() {
         let (_, counted) = size_matched(&mesh, &gt, &target, -1.0).unwrap().unwrap();
         eprintln!("{category}: ratio {kept:.3} with the rule, {counted:.3} without");
         assert!(
-            kept > counted + 0.05,
+            (1.0 - kept).abs() < (1.0 - counted).abs(),
             "{category}: {kept} against {counted}"
         );
-        // The laptop (a few cuboids, a thin lid) keeps part of the bias:
-        // 0.85 against 0.70 without the rule.
-        let floor = if category == Category::Laptop {
-            0.8
-        } else {
-            0.9
-        };
-        assert!((floor..1.05).contains(&kept), "{category}: {kept}");
+        assert!((0.9..1.05).contains(&kept), "{category}: {kept}");
     }
 }
