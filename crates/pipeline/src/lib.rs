@@ -278,10 +278,10 @@ pub struct HypothesisConfig {
     /// scores higher. A fit started at half the object's size can stay
     /// there: every vertex finds target points near it, and the trimming
     /// drops the points its outline misses. One more render, fit and score
-    /// per object. Not in the paper. On held-out synthetic scenes (seeds
-    /// 300-329 and 200-209, 151 objects) the coarse stage's IoU50 went
-    /// 78.9 → 83.0 and 10°5cm 75.7 → 79.0 on the first set, and the full
-    /// method's IoU50 86.1 → 89.3 and 90.9 → 96.1; see the robust-pose
+    /// per object. Not in the paper. On held-out synthetic scenes, full
+    /// method (with the refinement's beyond-frame rule): seeds 300-329
+    /// IoU50 86.1 → 89.3, 10°5cm 81.4 → 83.5, 5°5cm 65.1 → 64.2; seeds
+    /// 200-209 IoU50 90.9 → 96.1, 5°5cm 43.6 → 59.2; see the robust-pose
     /// closing note for every column.
     pub size_refit: bool,
 }

@@ -11,7 +11,7 @@
 mod common;
 
 use nalgebra::{Rotation3, Vector3};
-use universal6d_core::{Mask, Sim3};
+use universal6d_core::{Category, Mask, Sim3};
 use universal6d_refine::size_matched;
 
 const TOLERANCE_M: f64 = 0.02;
@@ -38,6 +38,26 @@ fn with_wall(
     (mesh, gt, target)
 }
 
+/// Category `i` of the ICP tests at its test pose, 0.7 m away, its mask
+/// `mask(silhouette)`, a wall behind it.
+fn case(
+    i: usize,
+    category: &Category,
+    mask: impl FnOnce(&Mask) -> Mask,
+) -> (
+    universal6d_core::Mesh,
+    Sim3,
+    universal6d_refine::RefineTarget,
+) {
+    with_wall(common::own_depth(
+        category,
+        3,
+        Rotation3::from_euler_angles(2.2 + 0.3 * i as f64, 0.4, 0.1 * i as f64),
+        Vector3::new(0.03, -0.02, 0.7),
+        mask,
+    ))
+}
+
 /// `gt` scaled by `factor` about the object's origin (its translation kept).
 fn scaled(gt: &Sim3, factor: f64) -> Sim3 {
     Sim3 {
@@ -49,13 +69,7 @@ fn scaled(gt: &Sim3, factor: f64) -> Sim3 {
 #[test]
 fn a_mis_scaled_start_is_brought_to_the_target_size() {
     for (i, category) in common::CATEGORIES.into_iter().enumerate() {
-        let (mesh, gt, target) = with_wall(common::own_depth(
-            &category,
-            3,
-            Rotation3::from_euler_angles(2.2 + 0.3 * i as f64, 0.4, 0.1 * i as f64),
-            Vector3::new(0.03, -0.02, 0.7),
-            Mask::clone,
-        ));
+        let (mesh, gt, target) = case(i, &category, Mask::clone);
         let (_, at_gt) = size_matched(&mesh, &gt, &target, TOLERANCE_M)
             .unwrap()
             .unwrap();
@@ -81,13 +95,7 @@ fn a_mis_scaled_start_is_brought_to_the_target_size() {
 #[test]
 fn pixels_the_depth_may_hide_do_not_shrink_a_truncated_target() {
     for (i, category) in common::CATEGORIES.into_iter().enumerate() {
-        let (mesh, gt, target) = with_wall(common::own_depth(
-            &category,
-            3,
-            Rotation3::from_euler_angles(2.2 + 0.3 * i as f64, 0.4, 0.1 * i as f64),
-            Vector3::new(0.03, -0.02, 0.7),
-            |m| common::cut_left(m, 0.35),
-        ));
+        let (mesh, gt, target) = case(i, &category, |m| common::cut_left(m, 0.35));
         let (_, kept) = size_matched(&mesh, &gt, &target, TOLERANCE_M)
             .unwrap()
             .unwrap();

@@ -7,9 +7,22 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point3, Rotation3, Vector3};
 use std::hint::black_box;
-use universal6d_core::{Intrinsics, Sim3};
+use universal6d_core::{Intrinsics, Mesh, Sim3};
 use universal6d_render::testmesh::uv_sphere;
 use universal6d_render::{CpuRasterizer, Renderer, SoftSilhouette, SoftSilhouetteParams};
+
+/// The mesh's vertices posed by `pose` and projected by `k`, in pixels.
+fn projected(mesh: &Mesh, pose: &Sim3, k: &Intrinsics) -> Vec<[f64; 2]> {
+    mesh.positions
+        .iter()
+        .map(|p| {
+            let (u, v) = k
+                .project(&pose.apply(&Point3::from(p.coords.cast::<f64>())))
+                .unwrap();
+            [u, v]
+        })
+        .collect()
+}
 
 fn bench(c: &mut Criterion) {
     let mesh = uv_sphere(0.5, 101, 100);
@@ -55,16 +68,7 @@ fn bench(c: &mut Criterion) {
         0.3,
     )
     .unwrap();
-    let verts: Vec<[f64; 2]> = small
-        .positions
-        .iter()
-        .map(|p| {
-            let (u, v) = kc
-                .project(&pc.apply(&Point3::from(p.coords.cast::<f64>())))
-                .unwrap();
-            [u, v]
-        })
-        .collect();
+    let verts = projected(&small, &pc, &kc);
     let params = SoftSilhouetteParams::default();
     c.bench_function("soft_silhouette_128x128_1440_tris", |b| {
         b.iter(|| {
@@ -75,16 +79,7 @@ fn bench(c: &mut Criterion) {
     // mask crop, sigma 1, the 8 nearest, epsilon 1e-4.
     let proxy = uv_sphere(0.5, 11, 20);
     let kp = Intrinsics::new(160.0, 160.0, 32.0, 32.0, 64, 64).unwrap();
-    let pverts: Vec<[f64; 2]> = proxy
-        .positions
-        .iter()
-        .map(|p| {
-            let (u, v) = kp
-                .project(&pc.apply(&Point3::from(p.coords.cast::<f64>())))
-                .unwrap();
-            [u, v]
-        })
-        .collect();
+    let pverts = projected(&proxy, &pc, &kp);
     let refine_params = SoftSilhouetteParams::new(1.0, 8, 1e-4);
     c.bench_function("soft_silhouette_64x64_400_tris", |b| {
         b.iter(|| {
