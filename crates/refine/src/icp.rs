@@ -170,6 +170,25 @@ pub fn icp_fit(
 /// Returns the pose and the ratio of the spreads (target over shown), or
 /// `None` with fewer than 3 shown pixels or target points, or a zero spread.
 ///
+/// ```
+/// use nalgebra::{Rotation3, Vector3};
+/// use universal6d_core::{Category, Intrinsics, RgbdFrame, Sim3};
+/// use universal6d_refine::{RefineTarget, size_matched};
+/// use universal6d_render::{CpuRasterizer, Renderer};
+///
+/// let mesh = universal6d_synth::reference_instance(&Category::Mug, 0)?;
+/// let k = Intrinsics::real275();
+/// let gt = Sim3::new(Rotation3::identity(), Vector3::new(0.0, 0.0, 0.6), 0.2)?;
+/// let r = CpuRasterizer::default().render(&mesh, &gt, &k)?;
+/// let frame = RgbdFrame::new(r.color, r.depth, k)?;
+/// let target = RefineTarget::from_frame(&frame, &r.mask, 64, 300)?;
+/// // A pose at half the size: the proposed start is near the true size.
+/// let half = Sim3 { scale: 0.1, ..gt };
+/// let (start, ratio) = size_matched(&mesh, &half, &target, 0.02)?.expect("a start");
+/// assert!(ratio > 1.6 && (start.scale / gt.scale - 1.0).abs() < 0.15);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+///
 /// # Errors
 /// Rendering errors (invalid intrinsics).
 pub fn size_matched(
