@@ -165,7 +165,7 @@ pub fn icp_fit(
 /// evenly, and the spread is the median distance to the centroid: the
 /// flying pixels of a real sensor's depth edges inflate an RMS spread (on
 /// the real REAL275 frame, a bottle's refit came out at 1.2 times its size
-/// with it, and 10° off after refinement against 7° before).
+/// with it, and 11-12° off after refinement against 7.4° before).
 ///
 /// Returns the pose and the ratio of the spreads (target over shown), or
 /// `None` with fewer than 3 shown pixels or target points, or a zero spread.
