@@ -396,11 +396,11 @@ pub(crate) fn rows(
         best4.two_sided_fit = false;
         best4.visible_fit = false;
         best4.upright_fit = false;
+        best4.size_refit = false;
         let mut one_sided = HypothesisConfig::default();
         one_sided.two_sided_fit = false;
         one_sided.visible_fit = false;
         one_sided.upright_fit = false;
-        best4.size_refit = false;
         one_sided.size_refit = false;
         let mut two_sided = HypothesisConfig::default();
         two_sided.visible_fit = false;

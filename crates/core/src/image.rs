@@ -73,15 +73,9 @@ impl<T: Clone> Image<T> {
     /// assert_eq!(w.as_slice(), &[33, 99, 99, 99]); // source pixel (3, 3) under the first centre
     /// ```
     pub fn resample_window(&self, window: (i64, i64, u32), size: u32, fill: T) -> Self {
-        let (x0, y0, side) = window;
-        let scale = f64::from(side) / f64::from(size.max(1));
         Self::from_fn(size, size, |i, j| {
-            let x = x0 + ((f64::from(i) + 0.5) * scale).floor() as i64;
-            let y = y0 + ((f64::from(j) + 0.5) * scale).floor() as i64;
-            if x < 0 || y < 0 {
-                return fill.clone();
-            }
-            self.get(x as u32, y as u32)
+            self.window_source(window, size, i, j)
+                .and_then(|(x, y)| self.get(x, y))
                 .cloned()
                 .unwrap_or_else(|| fill.clone())
         })
@@ -89,6 +83,38 @@ impl<T: Clone> Image<T> {
 }
 
 impl<T> Image<T> {
+    /// The source pixel under the centre of output pixel `(i, j)` of
+    /// [`Image::resample_window`], `None` when it lies outside the image.
+    fn window_source(
+        &self,
+        (x0, y0, side): (i64, i64, u32),
+        size: u32,
+        i: u32,
+        j: u32,
+    ) -> Option<(u32, u32)> {
+        let scale = f64::from(side) / f64::from(size.max(1));
+        let x = x0 + ((f64::from(i) + 0.5) * scale).floor() as i64;
+        let y = y0 + ((f64::from(j) + 0.5) * scale).floor() as i64;
+        let inside =
+            (0..i64::from(self.width)).contains(&x) && (0..i64::from(self.height)).contains(&y);
+        inside.then_some((x as u32, y as u32))
+    }
+
+    /// Which output pixels of [`Image::resample_window`] come from inside
+    /// this image (the others take its `fill`).
+    ///
+    /// ```
+    /// use universal6d_core::Image;
+    /// let img = Image::from_fn(4, 4, |u, v| u + 10 * v);
+    /// let inside = img.window_inside((2, 2, 4), 2);
+    /// assert_eq!(inside.as_slice(), &[true, false, false, false]);
+    /// ```
+    pub fn window_inside(&self, window: (i64, i64, u32), size: u32) -> Mask {
+        Image::from_fn(size, size, |i, j| {
+            self.window_source(window, size, i, j).is_some()
+        })
+    }
+
     /// Wraps a row-major buffer.
     ///
     /// # Errors

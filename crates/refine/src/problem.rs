@@ -116,10 +116,12 @@ impl RefineTarget {
         let (intrinsics, window) = crop_intrinsics(frame.intrinsics(), bbox, 0.15, size)?;
         let crop = mask.resample_window(window, size, false);
         let depth = frame.depth().resample_window(window, size, 0.0).into_vec();
-        let (w, h) = mask.size();
-        let beyond_frame = Mask::from_fn(w, h, |_, _| false)
-            .resample_window(window, size, true)
-            .into_vec();
+        let beyond_frame = mask
+            .window_inside(window, size)
+            .as_slice()
+            .iter()
+            .map(|inside| !inside)
+            .collect();
         let eroded = mask.grown(-2);
         let mut pts = frame.masked_points(&eroded)?;
         if pts.len() < 10 {
