@@ -534,6 +534,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         let seq = Sequence::new(seed, &cfg)?;
         let first = seq.frame(0)?;
         let mut objects = Vec::new();
+        let turning = seq.turning_object().map(|i| format!("q{seed}_{i}"));
         for o in &first.objects {
             let r = reference(&o.category, &est)?;
             objects.push((
@@ -610,7 +611,8 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
             progress.tick(q * b.frames + i + 1, &format!("sequence {seed} frame {i}"));
         }
         motion_lines.push(format!("| {seed} | {} |", motion_errors.cells()));
-        for (_, _, _, _, tr, sc, tv) in objects {
+        for (_, _, _, _, mut tr, sc, tv) in objects {
+            tr.stats.turns = turning.as_deref() == Some(tr.id.as_str());
             listing.push((seed, tr.stats.clone()));
             tracked.push(tr.into_track());
             scratch.push(sc.into_track());
@@ -706,9 +708,10 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
 fn motion_table(lines: &[String]) -> String {
     format!(
         "turn error (degrees), and how far the motion moves the objects' centres from where the exact motion \
-         does (cm), per frame\n\n\
-         | sequence | mean° | worst° | mean cm | worst cm | worst frame | frames over 1° or 1 cm |\n\
-         |---|---|---|---|---|---|---|\n{}",
+         does (cm), per frame; and the whole sequence's motion, composed from the measured ones, against the \
+         exact one\n\n\
+         | sequence | mean° | worst° | mean cm | worst cm | worst frame | frames over 1° or 1 cm | whole sequence° | whole sequence cm |\n\
+         |---|---|---|---|---|---|---|---|---|\n{}",
         lines.join("\n")
     )
 }
@@ -755,6 +758,7 @@ pub fn bench_camera_motion(
         if !over.is_empty() {
             eprintln!("sequence {s}, frames over 1° or 1 cm: {}", over.join(", "));
         }
+        all.ends.push(errors.end());
         all.frames.extend(errors.frames);
     }
     lines.push(format!("| all | {} |", all.cells()));
@@ -778,6 +782,12 @@ struct MotionErrors {
     frames: Vec<(usize, f64, f64)>,
     /// The last frame's world-to-camera.
     last: Option<Sim3>,
+    /// The first frame's world-to-camera, and its objects' centres (world).
+    first: Option<(Sim3, Vec<Point3<f64>>)>,
+    /// The measured motions composed from the first frame to the last.
+    composed: Sim3,
+    /// Of several sequences pooled: their [`MotionErrors::end`]s.
+    ends: Vec<(f64, f64)>,
 }
 
 impl MotionErrors {
@@ -808,8 +818,40 @@ impl MotionErrors {
                 / centres.len().max(1) as f64;
             self.frames
                 .push((frame, motion.rotation_angle_deg(&exact), cm));
+            self.composed = motion.compose(&self.composed);
+        } else {
+            let to_world = f.world_to_camera.inverse();
+            let centres = f
+                .objects
+                .iter()
+                .map(|o| to_world.apply(&Point3::from(o.pose.translation)))
+                .collect();
+            self.first = Some((f.world_to_camera, centres));
+            self.composed = Sim3::identity();
         }
         self.last = Some(f.world_to_camera);
+    }
+
+    /// The whole sequence's motion, composed from the measured ones,
+    /// against the exact one: its turn error (degrees) and how far it
+    /// carries the first frame's objects from where the exact one does
+    /// (cm, mean).
+    fn end(&self) -> (f64, f64) {
+        match (&self.first, &self.last) {
+            (Some((w0, centres)), Some(w1)) => {
+                let exact = w1.compose(&w0.inverse());
+                let cm = centres
+                    .iter()
+                    .map(|c| {
+                        let c0 = w0.apply(c);
+                        (self.composed.apply(&c0) - exact.apply(&c0)).norm() * 100.0
+                    })
+                    .sum::<f64>()
+                    / centres.len().max(1) as f64;
+                (self.composed.rotation_angle_deg(&exact), cm)
+            }
+            _ => (0.0, 0.0),
+        }
     }
 
     fn cells(&self) -> String {
@@ -824,8 +866,16 @@ impl MotionErrors {
             .iter()
             .filter(|f| f.1 > 1.0 || f.2 > 1.0)
             .count();
+        let (end_deg, end_cm) = if self.ends.is_empty() {
+            self.end()
+        } else {
+            let n = self.ends.len() as f64;
+            self.ends
+                .iter()
+                .fold((0.0, 0.0), |(a, b), e| (a + e.0 / n, b + e.1 / n))
+        };
         format!(
-            "{:.2} | {:.2} | {:.2} | {:.2} | {} | {over}",
+            "{:.2} | {:.2} | {:.2} | {:.2} | {} | {over} | {end_deg:.2} | {end_cm:.2}",
             mean(|f| f.1),
             self.frames.iter().map(|f| f.1).fold(0.0, f64::max),
             mean(|f| f.2),
@@ -846,6 +896,8 @@ struct TrackStats {
     /// The depth agreement of the first frame's estimate, and the lowest
     /// of the tracked frames'.
     agreement: (f64, f64),
+    /// Whether the object turns on the table in its sequence.
+    turns: bool,
 }
 
 impl Default for TrackStats {
@@ -855,6 +907,7 @@ impl Default for TrackStats {
             lost: 0,
             first_reinit: None,
             agreement: (f64::NAN, f64::INFINITY),
+            turns: false,
         }
     }
 }
@@ -881,8 +934,8 @@ impl TrackStats {
 /// agreement of the first estimate and the lowest of a tracked frame.
 fn track_listing(tracks: &[Track], listing: &[(u64, TrackStats)]) -> String {
     let mut s = String::from(
-        "| sequence | object | category | rot° @10 | cm @10 | rot° last | cm last | drifted | re-inits (first) | hidden | lost | agreement first / lowest tracked |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| sequence | object | category | turns | rot° @10 | cm @10 | rot° last | cm last | drifted | re-inits (first) | hidden | lost | agreement first / lowest tracked |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (t, (seed, l)) in tracks.iter().zip(listing) {
         let (early, late, drifted) =
@@ -896,10 +949,11 @@ fn track_listing(tracks: &[Track], listing: &[(u64, TrackStats)]) -> String {
                 });
         let first = l.first_reinit.map_or(String::new(), |f| format!(" ({f})"));
         s += &format!(
-            "| {} | {} | {} | {early} | {late} | {drifted} | {}{first} | {} | {} | {:.2} / {:.2} |\n",
+            "| {} | {} | {} | {} | {early} | {late} | {drifted} | {}{first} | {} | {} | {:.2} / {:.2} |\n",
             seed,
             t.id,
             t.category,
+            if l.turns { "yes" } else { "no" },
             t.reinitialisations,
             l.hidden,
             l.lost,
@@ -929,5 +983,43 @@ mod tests {
         assert_eq!(h.size(), (2, 1));
         assert_eq!(h.get(0, 0), Some(&[5; 3]));
         assert_eq!(mask_id("q12_3"), 4);
+    }
+
+    #[test]
+    fn the_whole_sequence_error_composes_the_frames_errors() {
+        let mut cfg = SequenceConfig::default();
+        cfg.frames = 3;
+        let seq = Sequence::new(4, &cfg).unwrap();
+        let frames: Vec<_> = (0..3).map(|i| seq.frame(i).unwrap()).collect();
+        // The exact motions: no error, per frame or over the sequence.
+        let mut exact = MotionErrors::default();
+        // Each motion shifted by 1 mm along the camera's x.
+        let mut shifted = MotionErrors::default();
+        for (i, f) in frames.iter().enumerate() {
+            let m = exact.exact(f);
+            exact.add(i, &m, f);
+            let mut s = m;
+            if i > 0 {
+                s.translation.x += 0.001;
+            }
+            shifted.add(i, &s, f);
+        }
+        let (deg, cm) = exact.end();
+        assert!(deg < 1e-6 && cm < 1e-6, "{deg} {cm}");
+        // Two shifts of 1 mm, the first turned by the second frame's small
+        // turn: 2 mm less a hair, and no turn.
+        let (deg, cm) = shifted.end();
+        assert!(deg < 1e-6, "{deg}");
+        assert!((0.199..=0.2).contains(&cm), "{cm}");
+        assert!(shifted.frames.iter().all(|f| (f.2 - 0.1).abs() < 1e-9));
+        // Pooled, the mean of the sequences' ends.
+        let all = MotionErrors {
+            ends: vec![exact.end(), shifted.end()],
+            ..MotionErrors::default()
+        };
+        assert!(
+            all.cells()
+                .ends_with(&format!("| {:.2} | {:.2}", 0.0, cm / 2.0))
+        );
     }
 }

@@ -201,6 +201,12 @@ impl Sequence {
         })
     }
 
+    /// The index of the object that turns on the table (its id is
+    /// `q<seed>_<index>`), if one does.
+    pub fn turning_object(&self) -> Option<usize> {
+        self.turning.map(|(i, _)| i)
+    }
+
     /// Number of frames.
     pub fn len(&self) -> usize {
         self.config.frames
@@ -374,6 +380,7 @@ mod tests {
         }
         // The turning object turns in the world by its rate.
         let (j, rate) = seq.turning.unwrap();
+        assert_eq!(seq.turning_object(), Some(j));
         let m = seq.motions(1.0)[j];
         assert!((m.rotation_angle_rad(&Sim3::identity()) - rate.abs()).abs() < 1e-9);
         assert!(seq.frame(12).is_err());
