@@ -5,7 +5,8 @@
 //! (normal `n`) and this frame's nearest point `p`, with the points drawn
 //! over the normals' directions (normal-space sampling, Rusinkiewicz and
 //! Levoy 2001) and without the surfaces that moved in front on their own
-//! (an occluder passing).
+//! (an occluder passing); then a second, short stage with only the pairs
+//! within a few millimetres ([`EGO_FINE_REACH_M`]).
 
 use universal6d_core::{DepthImage, Intrinsics, Mask, RgbdFrame, Sim3};
 use universal6d_refine::{
@@ -33,6 +34,23 @@ const EGO_REACH_M: f64 = 0.03;
 /// leaves free; its points are drawn to constrain all six (measured with
 /// it).
 const EGO_DAMPING: f64 = 1e-6;
+/// Rounds of the camera-motion fit's second stage, from the first's
+/// result, with only the pairs within [`EGO_FINE_REACH_M`].
+const EGO_FINE_ROUNDS: usize = 4;
+/// Pairs of the second stage farther apart than this (metres) do not
+/// count. The first stage's pairs reach [`EGO_REACH_M`], so that it locks
+/// on from the last motion, and its cut-off stays there: a scene is so
+/// much larger than the cut-off's floor (a share of the size) that the
+/// floor never tightens. Pairs of a surface only one frame sees (a
+/// background uncovered behind an object, the image border) then pull
+/// every frame's motion the same way, and the error builds up over a
+/// sequence. On the tracking benchmark's 20 sequences (seeds 0-19, 100
+/// frames), the whole sequence's motion composed from the measured ones
+/// was off by 1.92 degrees and 1.84 cm on average with one stage; with
+/// this one (5 mm, 4 rounds), 1.38 degrees and 0.90 cm; with 1 cm, 1.31
+/// degrees and 1.25 cm. A single stage of 10 rounds within 1 cm lost the
+/// motion of 4 of the 20 sequences (their first frames' start is too far).
+const EGO_FINE_REACH_M: f64 = 0.005;
 /// Depth points drawn per fitted point: the fit's points are picked from
 /// them by [`normal_space_sample`].
 const EGO_CANDIDATES: usize = 3;
@@ -198,7 +216,8 @@ fn moved_in_front(frame: &RgbdFrame, last: &DepthImage, k: &Intrinsics, motion: 
 /// the image, half evenly over their normals' directions (a table filling
 /// the view must not outnumber the objects' sides, which fix the slide
 /// along it), and leave out the surfaces that moved in front of what the
-/// last frame saw (an occluder passing). One per camera: several [`Tracker`](crate::Tracker)s of the objects of one
+/// last frame saw (an occluder passing); a second stage refits with only
+/// the pairs within 5 mm. One per camera: several [`Tracker`](crate::Tracker)s of the objects of one
 /// sequence can share it through [`Tracker::track_moved`](crate::Tracker::track_moved).
 ///
 /// ```
@@ -235,6 +254,30 @@ struct Last {
     /// Its depth and intrinsics (what moved in front is found against it).
     depth: DepthImage,
     intrinsics: Intrinsics,
+}
+
+/// The second stage of the camera-motion fit ([`EGO_FINE_ROUNDS`]): from
+/// `motion`, the last frame's points fitted again with only the pairs
+/// within [`EGO_FINE_REACH_M`]; `motion` itself when that fails.
+fn refined(
+    last: &Last,
+    motion: &Sim3,
+    target: &RefineTarget,
+    normals: &[nalgebra::Vector3<f64>],
+) -> Sim3 {
+    match icp_point_to_plane_within(
+        &last.samples,
+        Visibility::Facing,
+        motion,
+        target,
+        normals,
+        EGO_FINE_ROUNDS,
+        EGO_FINE_REACH_M,
+        EGO_DAMPING,
+    ) {
+        Ok((m, _)) if finite(&m) => m,
+        _ => *motion,
+    }
 }
 
 impl CameraMotion {
@@ -290,7 +333,9 @@ impl CameraMotion {
                 ) {
                     // More than a hand-held or robot camera moves between
                     // frames: a failed fit.
-                    Ok((m, _)) if finite(&m) => plausible(&m, 15.0, 0.3),
+                    Ok((m, _)) if finite(&m) => {
+                        plausible(&refined(l, &m, &target, &normals), 15.0, 0.3)
+                    }
                     _ => Sim3::identity(),
                 }
             }
@@ -343,6 +388,46 @@ mod tests {
     use super::*;
     use nalgebra::Vector3;
     use universal6d_core::RgbImage;
+
+    /// The motions measured over `frames` frames of sequence `seed`,
+    /// composed, against the exact one: (degrees, cm at the look-at point).
+    fn composed_error(seed: u64, frames: usize) -> (f64, f64) {
+        use universal6d_synth::{Sequence, SequenceConfig};
+        let mut cfg = SequenceConfig::default();
+        cfg.frames = frames;
+        let seq = Sequence::new(seed, &cfg).unwrap();
+        let mut ego = CameraMotion::new(3000);
+        let mut composed = Sim3::identity();
+        let first = seq.frame(0).unwrap();
+        ego.update(&first.frame);
+        let mut last = first.world_to_camera;
+        for i in 1..frames {
+            let f = seq.frame(i).unwrap();
+            composed = ego.update(&f.frame).compose(&composed);
+            last = f.world_to_camera;
+        }
+        let exact = last.compose(&first.world_to_camera.inverse());
+        // The point the camera looks at, in the first camera's frame.
+        let c = first
+            .world_to_camera
+            .apply(&nalgebra::Point3::new(0.0, 0.04, 0.0));
+        (
+            composed.rotation_angle_deg(&exact),
+            (composed.apply(&c) - exact.apply(&c)).norm() * 100.0,
+        )
+    }
+
+    #[test]
+    fn the_second_stage_keeps_the_error_from_building_up() {
+        // 40 frames (4 s) of two benchmark sequences. With the first stage
+        // alone the composed motion was off by 5.59 degrees and 1.66 cm
+        // (sequence 1) and 1.24 degrees and 2.59 cm (sequence 19); with
+        // both, 0.19 degrees and 0.70 cm, and 1.05 degrees and 0.66 cm.
+        let (deg, cm) = composed_error(1, 40);
+        assert!(deg < 0.5 && cm < 1.0, "sequence 1: {deg} degrees, {cm} cm");
+        let (deg, cm) = composed_error(19, 40);
+        assert!(deg < 1.2 && cm < 1.0, "sequence 19: {deg} degrees, {cm} cm");
+    }
 
     #[test]
     fn normal_space_sampling_gives_the_rare_directions_their_share() {
