@@ -681,9 +681,19 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         .flat_map(|t| t.ms.iter().skip(1).copied())
         .collect();
     let per = tracked_frames.iter().sum::<f64>() / tracked_frames.len().max(1) as f64;
+    // The table's no-drift share is the mean of the categories'; this is
+    // the share of all tracks.
+    let drifts: Vec<bool> = tracked
+        .iter()
+        .filter_map(|t| t.drift().map(|d| d.drifted))
+        .collect();
+    let steady = drifts.iter().filter(|d| !**d).count();
     println!(
-        "tracker, frames after the first: {per:.1} ms = {:.2} units per object-frame; wall {:.0} s{}",
+        "tracker, frames after the first: {per:.1} ms = {:.2} units per object-frame; \
+         no drift on {steady} of {} tracks ({:.1} %); wall {:.0} s{}",
         unit.units(per),
+        drifts.len(),
+        100.0 * steady as f64 / drifts.len().max(1) as f64,
         wall.elapsed().as_secs_f64(),
         peak_rss_mb().map_or(String::new(), |r| format!("; peak RSS {r:.0} MB"))
     );
