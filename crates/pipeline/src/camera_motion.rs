@@ -49,7 +49,8 @@ const EGO_FINE_ROUNDS: usize = 4;
 /// was off by 1.92 degrees and 1.84 cm on average with one stage; with
 /// this one (5 mm, 4 rounds), 1.38 degrees and 0.90 cm; with 1 cm, 1.31
 /// degrees and 1.25 cm. A single stage of 10 rounds within 1 cm lost the
-/// motion of 4 of the 20 sequences (their first frames' start is too far).
+/// motion of 4 of the 20 sequences partway (sequence 6 from frame 14,
+/// sequence 2 from frame 26: more than 1 degree off from there on).
 const EGO_FINE_REACH_M: f64 = 0.005;
 /// Depth points drawn per fitted point: the fit's points are picked from
 /// them by [`normal_space_sample`].
