@@ -534,7 +534,7 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
         let seq = Sequence::new(seed, &cfg)?;
         let first = seq.frame(0)?;
         let mut objects = Vec::new();
-        let turning = seq.turning_object().map(|i| format!("q{seed}_{i}"));
+        let turning = seq.turning_object();
         for o in &first.objects {
             let r = reference(&o.category, &est)?;
             objects.push((
@@ -792,7 +792,8 @@ struct MotionErrors {
     frames: Vec<(usize, f64, f64)>,
     /// The last frame's world-to-camera.
     last: Option<Sim3>,
-    /// The first frame's world-to-camera, and its objects' centres (world).
+    /// The first frame's world-to-camera, and its objects' centres (in
+    /// that camera).
     first: Option<(Sim3, Vec<Point3<f64>>)>,
     /// The measured motions composed from the first frame to the last.
     composed: Sim3,
@@ -830,11 +831,10 @@ impl MotionErrors {
                 .push((frame, motion.rotation_angle_deg(&exact), cm));
             self.composed = motion.compose(&self.composed);
         } else {
-            let to_world = f.world_to_camera.inverse();
             let centres = f
                 .objects
                 .iter()
-                .map(|o| to_world.apply(&Point3::from(o.pose.translation)))
+                .map(|o| Point3::from(o.pose.translation))
                 .collect();
             self.first = Some((f.world_to_camera, centres));
             self.composed = Sim3::identity();
@@ -852,10 +852,7 @@ impl MotionErrors {
                 let exact = w1.compose(&w0.inverse());
                 let cm = centres
                     .iter()
-                    .map(|c| {
-                        let c0 = w0.apply(c);
-                        (self.composed.apply(&c0) - exact.apply(&c0)).norm() * 100.0
-                    })
+                    .map(|c| (self.composed.apply(c) - exact.apply(c)).norm() * 100.0)
                     .sum::<f64>()
                     / centres.len().max(1) as f64;
                 (self.composed.rotation_angle_deg(&exact), cm)

@@ -201,10 +201,16 @@ impl Sequence {
         })
     }
 
-    /// The index of the object that turns on the table (its id is
-    /// `q<seed>_<index>`), if one does.
-    pub fn turning_object(&self) -> Option<usize> {
-        self.turning.map(|(i, _)| i)
+    /// The id of the object that turns on the table (as in
+    /// [`SequenceFrame::objects`]), if one does.
+    pub fn turning_object(&self) -> Option<String> {
+        self.turning
+            .map(|(i, _)| format!("{}{i}", self.id_prefix()))
+    }
+
+    /// What the objects' ids start with: `q<seed>_`, then the index.
+    fn id_prefix(&self) -> String {
+        format!("q{}_", self.seed)
     }
 
     /// Number of frames.
@@ -314,7 +320,7 @@ impl Sequence {
             &world_to_cam,
             &self.config.scene,
             &mut rng,
-            &format!("q{}_", self.seed),
+            &self.id_prefix(),
         )?;
         Ok(SequenceFrame {
             index,
@@ -380,7 +386,7 @@ mod tests {
         }
         // The turning object turns in the world by its rate.
         let (j, rate) = seq.turning.unwrap();
-        assert_eq!(seq.turning_object(), Some(j));
+        assert_eq!(seq.turning_object(), Some(format!("q3_{j}")));
         let m = seq.motions(1.0)[j];
         assert!((m.rotation_angle_rad(&Sim3::identity()) - rate.abs()).abs() < 1e-9);
         assert!(seq.frame(12).is_err());
