@@ -169,6 +169,10 @@ pub struct TrackerArgs {
     /// default, 0 (the seen surface alone), when left out.
     #[arg(long)]
     pub reference_weight: Option<f64>,
+    /// Most depth points fitted per tracked frame; the library's default
+    /// when left out.
+    #[arg(long)]
+    pub track_points: Option<usize>,
 }
 
 /// Generated sequences: seeds and length.

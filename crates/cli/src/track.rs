@@ -49,6 +49,9 @@ fn tracker_config(t: &TrackerArgs) -> TrackerConfig {
     if let Some(w) = t.reference_weight {
         c.reference_weight = w;
     }
+    if let Some(n) = t.track_points {
+        c.max_points = n;
+    }
     c
 }
 

@@ -158,7 +158,7 @@ pub enum PipelineError {
     #[error("the estimator needs at least one feature extractor: call EstimatorBuilder::extractor")]
     NoExtractor,
     /// An invalid setting.
-    #[error("invalid estimator setting {field} = {value}: expected {hint}")]
+    #[error("invalid setting {field} = {value}: expected {hint}")]
     InvalidConfig {
         /// The field.
         field: &'static str,

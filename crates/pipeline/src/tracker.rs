@@ -137,6 +137,13 @@ impl TrackerConfig {
         if self.shape_frames == 0 {
             return bad("shape_frames", 0.0, "at least 1 frame");
         }
+        if self.max_points < MIN_OVERLAP {
+            return bad(
+                "max_points",
+                self.max_points as f64,
+                "at least 50 points (fewer never overlap the seen surface enough to fit it)",
+            );
+        }
         if self.ego_motion && self.ego_points < 100 {
             return bad(
                 "ego_points",

@@ -268,3 +268,27 @@ fn an_occluder_passing_in_front_of_the_objects_is_left_out_of_the_camera_motion(
     assert!(occluded >= 15, "{occluded} frames with the bar");
     assert!(worst.0 < 1.0 && worst.1 < 0.01, "worst {worst:?}");
 }
+
+#[test]
+fn a_bad_setting_is_refused_by_name() {
+    let est = Arc::new(Estimator::new(Arc::new(DenseDescriptor::default())));
+    let seq = sequence(1, 13);
+    let f0 = seq.frame(0).unwrap();
+    let reference = Arc::new(own_reference(&est, &f0.objects[0]));
+    let refused = |change: fn(&mut TrackerConfig)| {
+        let mut c = TrackerConfig::default();
+        change(&mut c);
+        match Tracker::new(est.clone(), reference.clone()).with_config(c) {
+            Err(PipelineError::InvalidConfig { field, .. }) => field,
+            other => panic!("accepted: {:?}", other.map(|t| *t.config())),
+        }
+    };
+    assert_eq!(refused(|c| c.shape_frames = 0), "shape_frames");
+    assert_eq!(refused(|c| c.max_points = 10), "max_points");
+    assert_eq!(refused(|c| c.gate = f64::NAN), "gate");
+    assert_eq!(refused(|c| c.min_agreement = 1.5), "min_agreement");
+    assert_eq!(refused(|c| c.check_size = 4), "check_size");
+    let mut fine = TrackerConfig::default();
+    fine.max_points = 50;
+    assert!(Tracker::new(est, reference).with_config(fine).is_ok());
+}
