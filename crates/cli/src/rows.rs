@@ -408,6 +408,18 @@ pub(crate) fn rows(
         two_sided.size_refit = false;
         let mut visible_fit = HypothesisConfig::default();
         visible_fit.size_refit = false;
+        let mut size_refit = HypothesisConfig::default();
+        // Until the last step the feature term counts fully, as it did
+        // when those steps were made.
+        for h in [
+            &mut best4,
+            &mut one_sided,
+            &mut two_sided,
+            &mut visible_fit,
+            &mut size_refit,
+        ] {
+            h.feature_exponent = 1.0;
+        }
         let mut upright_fit = HypothesisConfig::default();
         upright_fit.upright_fit = true;
         let steps = [
@@ -440,9 +452,14 @@ pub(crate) fn rows(
                 "+ occlusion-aware local fit",
             ),
             (
+                size_refit,
+                UprightConfig::default(),
+                "+ the winner refitted at the target's size",
+            ),
+            (
                 HypothesisConfig::default(),
                 UprightConfig::default(),
-                "+ the winner refitted at the target's size (default)",
+                "+ the feature term weighed by its square root (default)",
             ),
             (
                 upright_fit,

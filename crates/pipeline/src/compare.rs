@@ -6,7 +6,7 @@
 //! is rendered in a small square crop around the target and compared with
 //! the target's mask, depth and features resampled into the same crop:
 //!
-//! `score = IoU_visible × depth agreement × feature agreement × upright prior`
+//! `score = IoU_visible × depth agreement × feature agreement^w × upright prior`
 //!
 //! * **IoU_visible**: IoU of the rendered and target masks where a
 //!   rendered pixel outside the target mask counts against the hypothesis
@@ -28,6 +28,10 @@
 //!   its lid when turned front to back, and a camera's lens on the back of
 //!   its body: shape and depth agree, features do not. It costs no forward
 //!   pass: the reference views' features are already there.
+//!   Its exponent `w` ([`crate::HypothesisConfig::feature_exponent`], 0.5
+//!   by default) weighs it against the other terms: of the four it is the
+//!   noisiest, and the best of some 38 hypotheses tends to win on its
+//!   noise (see that field's docs).
 //! * **upright prior**: `(1 + cos α) / 2` with `α` the angle between the
 //!   hypothesis' up axis and the normal of the supporting plane (1 without a
 //!   plane): soft, so tilted objects can still win.
@@ -77,6 +81,8 @@ pub(crate) struct CompareTarget {
     up: Option<Vector3<f64>>,
     /// Whether rendered pixels the depth says may be hidden are left out.
     visible_iou: bool,
+    /// The feature term's exponent in the score.
+    feature_exponent: f64,
 }
 
 /// Scores of one hypothesis.
@@ -97,12 +103,19 @@ pub struct CompareScore {
     /// Rendered pixels outside the target mask that the depth says may be
     /// hidden (not counted against the hypothesis).
     pub hidden_px: usize,
+    /// The exponent of the feature term in [`CompareScore::score`]
+    /// ([`crate::HypothesisConfig::feature_exponent`]).
+    pub feature_exponent: f64,
 }
 
 impl CompareScore {
-    /// The product of the four terms (the feature term floored at 0.01).
+    /// The product of the four terms, the feature term floored at 0.01 and
+    /// raised to [`CompareScore::feature_exponent`].
     pub fn score(&self) -> f64 {
-        self.iou * self.depth_agreement * self.feature_agreement.max(0.01) * self.upright
+        self.iou
+            * self.depth_agreement
+            * self.feature_agreement.max(0.01).powf(self.feature_exponent)
+            * self.upright
     }
 }
 
@@ -177,7 +190,14 @@ impl CompareTarget {
             cells,
             up,
             visible_iou,
+            feature_exponent: 1.0,
         })
+    }
+
+    /// The same target, its scores' feature term raised to `exponent`.
+    pub(crate) fn with_feature_exponent(mut self, exponent: f64) -> Self {
+        self.feature_exponent = exponent;
+        self
     }
 
     /// Renders `mesh` at `pose` and compares it with the target; `field`
@@ -251,6 +271,7 @@ impl CompareTarget {
             feature_agreement,
             upright,
             hidden_px: hidden,
+            feature_exponent: self.feature_exponent,
         })
     }
 
@@ -315,5 +336,33 @@ impl CompareTarget {
             }
         }
         if n == 0 { 0.0 } else { sum / n as f64 }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CompareScore;
+
+    fn scores(feature_exponent: f64) -> CompareScore {
+        CompareScore {
+            iou: 0.8,
+            depth_agreement: 0.9,
+            feature_agreement: 0.25,
+            upright: 1.0,
+            hidden_px: 0,
+            feature_exponent,
+        }
+    }
+
+    #[test]
+    fn the_feature_term_is_weighed_by_its_exponent() {
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(scores(1.0).score(), 0.8 * 0.9 * 0.25));
+        assert!(close(scores(0.5).score(), 0.8 * 0.9 * 0.5));
+        assert!(close(scores(0.0).score(), 0.8 * 0.9));
+        // The floor: a negative agreement counts as 0.01.
+        let mut s = scores(0.5);
+        s.feature_agreement = -0.3;
+        assert!(close(s.score(), 0.8 * 0.9 * 0.1));
     }
 }

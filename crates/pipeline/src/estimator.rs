@@ -1284,7 +1284,8 @@ impl Estimator {
             hyp.features.then_some(&target.features),
             up.filter(|_| hyp.upright),
             hyp.visible_iou,
-        )?;
+        )?
+        .with_feature_exponent(hyp.feature_exponent);
         let field: &[FieldView] = if hyp.features { &reference.field } else { &[] };
         let score = |c: &Candidate| -> Result<Hypothesis, PipelineError> {
             let s = compare.score(

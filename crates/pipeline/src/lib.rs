@@ -231,6 +231,18 @@ pub struct HypothesisConfig {
     /// Score with the feature agreement between the target and the
     /// reference views (no extra forward pass; see the `compare` docs).
     pub features: bool,
+    /// Exponent of the feature agreement in the score (1: a plain product
+    /// of the four terms; 0: the features do not count). Of the four terms
+    /// the feature agreement is the noisiest, and with some 38 hypotheses
+    /// the best one often wins on its noise: on the tracking benchmark, in
+    /// 43 of the 44 cases where a fresh estimate's winner beat a right
+    /// tracked pose while turned more than 45° from it, the feature term
+    /// favoured the winner. 0.5 by default. On held-out synthetic seeds
+    /// 300-329 (114 objects), full method, as shot: 1 → 10°5cm 83.5, flips
+    /// 3.2 % (cameras 12 %); 0.5 → 84.2, 1.9 % (cameras 4 %); 0.25 → 83.0,
+    /// 3.0 %; 0 → 82.3, 4.4 %: the features still settle front and back,
+    /// weighed less.
+    pub feature_exponent: f64,
     /// Do not count rendered pixels outside the mask that the observed
     /// depth says may be hidden (occlusion, truncated masks).
     pub visible_iou: bool,
@@ -308,6 +320,7 @@ impl HypothesisConfig {
         visible_fit: false,
         upright_fit: false,
         size_refit: false,
+        feature_exponent: 1.0,
     };
 
     /// The hypotheses and scoring of the first release: every view and 7
@@ -339,6 +352,7 @@ impl Default for HypothesisConfig {
             visible_fit: true,
             upright_fit: false,
             size_refit: true,
+            feature_exponent: 0.5,
             ..Self::SPINS_ONLY
         }
     }
@@ -504,6 +518,14 @@ impl EstimatorConfig {
                 "hypotheses.compare_size",
                 f64::from(self.hypotheses.compare_size),
                 "at least 8 pixels",
+            );
+        }
+        let w = self.hypotheses.feature_exponent;
+        if !(w.is_finite() && w >= 0.0) {
+            return bad(
+                "hypotheses.feature_exponent",
+                w,
+                "a finite exponent >= 0 (0: features do not count)",
             );
         }
         let t = self.hypotheses.depth_tolerance_m;
