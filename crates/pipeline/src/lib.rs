@@ -235,9 +235,9 @@ pub struct HypothesisConfig {
     /// of the four terms; 0: the features do not count). Of the four terms
     /// the feature agreement is the noisiest, and with some 38 hypotheses
     /// the best one often wins on its noise: on the tracking benchmark, in
-    /// 43 of the 44 cases where a fresh estimate's winner beat a right
-    /// tracked pose while turned more than 45° from it, the feature term
-    /// favoured the winner. 0.5 by default. On held-out synthetic seeds
+    /// 43 of the 45 checks where a fresh estimate's winner, more than 45°
+    /// off, outscored a tracked pose within 45° of the truth, the feature
+    /// term favoured the winner. 0.5 by default. On held-out synthetic seeds
     /// 300-329 (114 objects), full method, as shot: 1 → 10°5cm 83.5, flips
     /// 3.2 % (cameras 12 %); 0.5 → 84.2, 1.9 % (cameras 4 %); 0.25 → 83.0,
     /// 3.0 %; 0 → 82.3, 4.4 %: the features still settle front and back,
