@@ -391,35 +391,27 @@ pub(crate) fn rows(
         turns.expand_top = true;
         let mut visible = turns;
         visible.visible_iou = true;
-        let mut best4 = HypothesisConfig::default();
+        // Until the last step the feature term counts fully, as it did
+        // when those steps were made.
+        let mut plain = HypothesisConfig::default();
+        plain.feature_exponent = 1.0;
+        let mut best4 = plain;
         best4.local_fit = 4;
         best4.two_sided_fit = false;
         best4.visible_fit = false;
         best4.upright_fit = false;
         best4.size_refit = false;
-        let mut one_sided = HypothesisConfig::default();
+        let mut one_sided = plain;
         one_sided.two_sided_fit = false;
         one_sided.visible_fit = false;
         one_sided.upright_fit = false;
         one_sided.size_refit = false;
-        let mut two_sided = HypothesisConfig::default();
+        let mut two_sided = plain;
         two_sided.visible_fit = false;
         two_sided.upright_fit = false;
         two_sided.size_refit = false;
-        let mut visible_fit = HypothesisConfig::default();
+        let mut visible_fit = plain;
         visible_fit.size_refit = false;
-        let mut size_refit = HypothesisConfig::default();
-        // Until the last step the feature term counts fully, as it did
-        // when those steps were made.
-        for h in [
-            &mut best4,
-            &mut one_sided,
-            &mut two_sided,
-            &mut visible_fit,
-            &mut size_refit,
-        ] {
-            h.feature_exponent = 1.0;
-        }
         let mut upright_fit = HypothesisConfig::default();
         upright_fit.upright_fit = true;
         let steps = [
@@ -452,7 +444,7 @@ pub(crate) fn rows(
                 "+ occlusion-aware local fit",
             ),
             (
-                size_refit,
+                plain,
                 UprightConfig::default(),
                 "+ the winner refitted at the target's size",
             ),

@@ -257,27 +257,29 @@ struct Last {
     intrinsics: Intrinsics,
 }
 
-/// The second stage of the camera-motion fit ([`EGO_FINE_ROUNDS`]): from
-/// `motion`, the last frame's points fitted again with only the pairs
-/// within [`EGO_FINE_REACH_M`]; `motion` itself when that fails.
-fn refined(
+/// One stage of the camera-motion fit: the last frame's points fitted to
+/// this frame's `target` from `from`, `rounds` rounds, only the pairs
+/// within `reach_m` counting; `None` when the fit fails.
+fn stage(
     last: &Last,
-    motion: &Sim3,
+    from: &Sim3,
     target: &RefineTarget,
     normals: &[nalgebra::Vector3<f64>],
-) -> Sim3 {
+    rounds: usize,
+    reach_m: f64,
+) -> Option<Sim3> {
     match icp_point_to_plane_within(
         &last.samples,
         Visibility::Facing,
-        motion,
+        from,
         target,
         normals,
-        EGO_FINE_ROUNDS,
-        EGO_FINE_REACH_M,
+        rounds,
+        reach_m,
         EGO_DAMPING,
     ) {
-        Ok((m, _)) if finite(&m) => m,
-        _ => *motion,
+        Ok((m, _)) if finite(&m) => Some(m),
+        _ => None,
     }
 }
 
@@ -322,22 +324,18 @@ impl CameraMotion {
         let motion = match &self.last {
             // From the last motion: the camera moves smoothly.
             Some(l) if target.points.len() >= 100 => {
-                match icp_point_to_plane_within(
-                    &l.samples,
-                    Visibility::Facing,
-                    &l.motion,
-                    &target,
-                    &normals,
-                    EGO_ROUNDS,
-                    EGO_REACH_M,
-                    EGO_DAMPING,
-                ) {
-                    // More than a hand-held or robot camera moves between
-                    // frames: a failed fit.
-                    Ok((m, _)) if finite(&m) => {
-                        plausible(&refined(l, &m, &target, &normals), 15.0, 0.3)
+                match stage(l, &l.motion, &target, &normals, EGO_ROUNDS, EGO_REACH_M) {
+                    Some(m) => {
+                        // The second stage from the first's result (kept
+                        // when it fails).
+                        let fine =
+                            stage(l, &m, &target, &normals, EGO_FINE_ROUNDS, EGO_FINE_REACH_M)
+                                .unwrap_or(m);
+                        // More than a hand-held or robot camera moves
+                        // between frames: a failed fit.
+                        plausible(&fine, 15.0, 0.3)
                     }
-                    _ => Sim3::identity(),
+                    None => Sim3::identity(),
                 }
             }
             _ => Sim3::identity(),
