@@ -899,6 +899,12 @@ impl Estimator {
                 c.src.coords *= s0;
             }
         }
+        // Matches none of which is similar at all (every weight, the
+        // clamped cosine similarity, is zero) give no pose for this view:
+        // there is nothing to fit.
+        if corr.iter().all(|c| c.weight <= 0.0) {
+            return Ok(None);
+        }
         let t = Instant::now();
         let default = if known.is_some() {
             RansacUmeyama::rigid(self.config.ransac)

@@ -93,6 +93,67 @@ fn a_reference_from_another_estimator_is_refused() {
     }
 }
 
+/// A backend whose target features are orthogonal to the reference's: one
+/// channel set in the reference views, another in everything extracted
+/// once `target` is set, so no match is similar at all (every weight, the
+/// clamped cosine, is zero).
+struct Orthogonal {
+    target: std::sync::atomic::AtomicBool,
+}
+
+impl FeatureExtractor for Orthogonal {
+    fn name(&self) -> &str {
+        "orthogonal"
+    }
+    fn extract(
+        &self,
+        image: &RgbImage,
+        crop: Option<universal6d_pipeline::CropRect>,
+    ) -> Result<FeatureMap, Features2dError> {
+        let map = DenseDescriptor::default().extract(image, crop)?;
+        let (w, h, c) = (map.grid_width(), map.grid_height(), map.channels());
+        let on = usize::from(self.target.load(std::sync::atomic::Ordering::SeqCst));
+        let data = (0..w * h * c)
+            .map(|i| f32::from(u8::from(i % c == on)))
+            .collect();
+        FeatureMap::new(w, h, c, data, map.crop(), map.input_size())
+    }
+}
+
+#[test]
+fn features_that_match_nothing_give_no_pose_not_a_weights_error() {
+    let scene = generate(3, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[0];
+    let mut config = EstimatorConfig::default();
+    config.hypotheses = HypothesisConfig::OFF;
+    config.iterations = 1;
+    let backend = Arc::new(Orthogonal {
+        target: false.into(),
+    });
+    let est = Estimator::builder()
+        .extractor(backend.clone())
+        .config(config)
+        .build()
+        .unwrap();
+    let reference = est
+        .reference(
+            reference_instance(&o.category, 0).unwrap(),
+            o.category.clone(),
+        )
+        .unwrap();
+    backend
+        .target
+        .store(true, std::sync::atomic::Ordering::SeqCst);
+    // Each view whose matches all weigh zero gives no pose (it used to fail
+    // the whole estimate with "all weights are zero", even when another
+    // view had a pose); with every view so, the estimate says no view did.
+    let e = est
+        .estimate_coarse(&scene.frame, &o.mask, &reference)
+        .unwrap_err();
+    assert!(matches!(e, PipelineError::NoPose(_)), "{e:?}");
+    assert!(e.to_string().contains("4 views tried"), "{e}");
+}
+
 #[test]
 fn a_few_pixel_mask_is_an_error_that_says_so() {
     let (scene, est, reference) = first_object();
