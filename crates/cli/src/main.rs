@@ -293,6 +293,11 @@ pub struct MethodArgs {
     /// Turn off the render-and-compare pose hypotheses.
     #[arg(long)]
     pub no_hypotheses: bool,
+    /// Reference views the hypotheses' feature agreement reads from
+    /// (default: `HypothesisConfig::feature_views`; 4 or fewer: the
+    /// matching views only). An ablation setting.
+    #[arg(long)]
+    pub feature_views: Option<usize>,
     /// Use the target as shot: do not turn it upright on its supporting plane.
     #[arg(long)]
     pub no_upright: bool,

@@ -76,6 +76,9 @@ pub(crate) fn estimator(
     let mut config = EstimatorConfig::default();
     config.iterations = c.iterations;
     config.hypotheses = c.hypotheses;
+    if let Some(n) = m.feature_views {
+        config.hypotheses.feature_views = n;
+    }
     config.upright = c.upright;
     config.ransac.seed = m.ransac_seed;
     config.max_depth_m = m.max_depth_m;
@@ -395,6 +398,9 @@ pub(crate) fn rows(
         // when those steps were made.
         let mut plain = HypothesisConfig::default();
         plain.feature_exponent = 1.0;
+        plain.feature_views = 0;
+        let mut sqrt = HypothesisConfig::default();
+        sqrt.feature_views = 0;
         let mut best4 = plain;
         best4.local_fit = 4;
         best4.two_sided_fit = false;
@@ -449,9 +455,14 @@ pub(crate) fn rows(
                 "+ the winner refitted at the target's size",
             ),
             (
+                sqrt,
+                UprightConfig::default(),
+                "+ the feature term weighed by its square root",
+            ),
+            (
                 HypothesisConfig::default(),
                 UprightConfig::default(),
-                "+ the feature term weighed by its square root (default)",
+                "+ the feature term read from 8 reference views (default)",
             ),
             (
                 upright_fit,

@@ -53,6 +53,12 @@ impl ReferenceModel {
         self.views.len()
     }
 
+    /// Number of views the hypotheses' feature agreement reads from
+    /// ([`crate::HypothesisConfig::feature_views`]).
+    pub fn feature_view_count(&self) -> usize {
+        self.field.len()
+    }
+
     /// An estimated pose (of the normalised mesh, [`PoseEstimate::pose`])
     /// as the pose of the mesh as loaded: its own origin, axes and units.
     /// With [`EstimatorConfig::known_scale`] its scale is 1 (up to
@@ -818,10 +824,7 @@ impl Estimator {
             .zip(feats)
             .map(|((p, r), f)| (p, r, f))
             .collect();
-        let field = views
-            .iter()
-            .map(|(p, r, f)| FieldView::new(p, r, f))
-            .collect();
+        let field = self.feature_field(&mesh, &views)?;
         Ok(ReferenceModel {
             mesh,
             category,
@@ -832,6 +835,66 @@ impl Estimator {
             views,
             field,
         })
+    }
+
+    /// The views the hypotheses' feature agreement reads from
+    /// ([`crate::HypothesisConfig::feature_views`]): the matching views, or
+    /// that many azimuths at their elevation, each matching view reused
+    /// where its azimuth is one of them.
+    fn feature_field(
+        &self,
+        mesh: &Mesh,
+        views: &[(ViewPlan, Rendering, FeatureMap)],
+    ) -> Result<Vec<FieldView>, PipelineError> {
+        let hyp = &self.config.hypotheses;
+        let n = hyp.feature_views;
+        if !hyp.features || n <= views.len() {
+            return Ok(views
+                .iter()
+                .map(|(p, r, f)| FieldView::new(p, r, f))
+                .collect());
+        }
+        let plans = canonical_views(
+            mesh,
+            n,
+            self.config.elevation_deg,
+            self.config.fill,
+            self.config.crop_size,
+        )?;
+        let reused: Vec<Option<usize>> = plans
+            .iter()
+            .map(|p| {
+                views
+                    .iter()
+                    .position(|(q, _, _)| (q.azimuth_deg - p.azimuth_deg).abs() < 1e-9)
+            })
+            .collect();
+        let renders: Vec<Option<Rendering>> = plans
+            .iter()
+            .zip(&reused)
+            .map(|(p, r)| match r {
+                Some(_) => Ok(None),
+                None => self.renderer.render(mesh, &p.pose, &p.intrinsics).map(Some),
+            })
+            .collect::<Result<_, _>>()?;
+        let inputs: Vec<(&RgbImage, Option<CropRect>)> =
+            renders.iter().flatten().map(|r| (&r.color, None)).collect();
+        let mut feats = self.extract(&inputs)?.into_iter();
+        let mut field = Vec::with_capacity(plans.len());
+        for ((p, r), render) in plans.iter().zip(&reused).zip(&renders) {
+            match (r, render) {
+                (Some(i), _) => {
+                    field.push(FieldView::new(&views[*i].0, &views[*i].1, &views[*i].2))
+                }
+                (None, Some(render)) => {
+                    if let Some(f) = feats.next() {
+                        field.push(FieldView::new(p, render, &f));
+                    }
+                }
+                (None, None) => {}
+            }
+        }
+        Ok(field)
     }
 
     /// [`Estimator::fit_pair`] on every (reference map, rendering) pair, in

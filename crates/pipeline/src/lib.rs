@@ -243,6 +243,27 @@ pub struct HypothesisConfig {
     /// 3.0 %; 0 → 82.3, 4.4 %: the features still settle front and back,
     /// weighed less.
     pub feature_exponent: f64,
+    /// Reference views the feature agreement reads from: this many
+    /// azimuths, evenly spaced at the matching views' elevation, rendered
+    /// and extracted once when the reference is built (a matching view is
+    /// reused where its azimuth is one of them: 8 costs 4 more forwards per
+    /// reference, none per object); at most [`EstimatorConfig::views`]: the
+    /// matching views only. The feature agreement of a hypothesis mixes,
+    /// at each surface point, the views that see it from its side, and
+    /// DINOv2 features depend on the view: a hypothesis seen from one of the
+    /// few views' directions reads features of its own context and agrees
+    /// more than one seen from between them. With the 4 matching views,
+    /// spins by multiples of 90° of a view's pose won on that bias: on seed
+    /// 4's mug the pose 131° off had feature agreement 0.663 against
+    /// 0.535-0.571 for the poses within 7°; with 8 views, 0.652 against
+    /// 0.632-0.640. 8 by default. Synthetic seeds 0-99 as shot, full
+    /// method, 4 → 8 (12, 24): mug handle-aware median error 56.4° →
+    /// 15.7° (15.7°, 14.7°), flips 8.8 → 7.9 % (8.2, 8.5), cameras'
+    /// 10°5cm 60.0 → 65.5 (63.6, 63.6; the 4-view run also lacked the fix
+    /// of a view whose matches all weigh zero, one camera); held-out seeds
+    /// 300-329: handle 5.8° → 4.6°, 10°5cm 84.2 → 83.5, one more camera
+    /// flipped (1 of 25).
+    pub feature_views: usize,
     /// Do not count rendered pixels outside the mask that the observed
     /// depth says may be hidden (occlusion, truncated masks).
     pub visible_iou: bool,
@@ -321,6 +342,7 @@ impl HypothesisConfig {
         upright_fit: false,
         size_refit: false,
         feature_exponent: 1.0,
+        feature_views: 0,
     };
 
     /// The hypotheses and scoring of the first release: every view and 7
@@ -353,6 +375,7 @@ impl Default for HypothesisConfig {
             upright_fit: false,
             size_refit: true,
             feature_exponent: 0.5,
+            feature_views: 8,
             ..Self::SPINS_ONLY
         }
     }

@@ -154,6 +154,66 @@ fn features_that_match_nothing_give_no_pose_not_a_weights_error() {
     assert!(e.to_string().contains("4 views tried"), "{e}");
 }
 
+/// The descriptor, counting the images it is given.
+struct Counting {
+    seen: std::sync::atomic::AtomicUsize,
+}
+
+impl FeatureExtractor for Counting {
+    fn name(&self) -> &str {
+        "counting"
+    }
+    fn extract(
+        &self,
+        image: &RgbImage,
+        crop: Option<universal6d_pipeline::CropRect>,
+    ) -> Result<FeatureMap, Features2dError> {
+        self.seen.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        DenseDescriptor::default().extract(image, crop)
+    }
+}
+
+#[test]
+fn the_feature_field_has_its_views_and_reuses_the_matching_ones() {
+    let mesh = reference_instance(&universal6d_pipeline::Category::Mug, 0).unwrap();
+    // (feature_views, views in the field, images extracted). The 4 matching
+    // views are at azimuths 0, 90, 180 and 270: 8 and 12 azimuths include
+    // all four, 6 (every 60°) only 0 and 180.
+    for (n, field, extracted) in [(0, 4, 4), (4, 4, 4), (6, 6, 8), (8, 8, 8), (12, 12, 12)] {
+        let backend = Arc::new(Counting { seen: 0.into() });
+        let mut config = EstimatorConfig::default();
+        config.hypotheses.feature_views = n;
+        let est = Estimator::builder()
+            .extractor(backend.clone())
+            .config(config)
+            .build()
+            .unwrap();
+        let r = est
+            .reference(mesh.clone(), universal6d_pipeline::Category::Mug)
+            .unwrap();
+        assert_eq!(r.view_count(), 4, "feature_views = {n}");
+        assert_eq!(r.feature_view_count(), field, "feature_views = {n}");
+        assert_eq!(
+            backend.seen.load(std::sync::atomic::Ordering::SeqCst),
+            extracted,
+            "feature_views = {n}"
+        );
+    }
+    // Without the feature term there is nothing to read: no extra views.
+    let mut config = EstimatorConfig::default();
+    config.hypotheses.feature_views = 12;
+    config.hypotheses.features = false;
+    let est = Estimator::builder()
+        .extractor(Arc::new(DenseDescriptor::default()))
+        .config(config)
+        .build()
+        .unwrap();
+    let r = est
+        .reference(mesh, universal6d_pipeline::Category::Mug)
+        .unwrap();
+    assert_eq!(r.feature_view_count(), 4);
+}
+
 #[test]
 fn a_few_pixel_mask_is_an_error_that_says_so() {
     let (scene, est, reference) = first_object();
