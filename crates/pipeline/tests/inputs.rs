@@ -13,6 +13,9 @@ use universal6d_pipeline::{
 };
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
+mod common;
+use common::Counting;
+
 /// The first scene from seed 3 whose first object raises no input warning
 /// (inside the frame, not tiny, with depth), the coarse estimator and that
 /// object's reference. (Scene 3's first object was such an object until
@@ -154,25 +157,6 @@ fn features_that_match_nothing_give_no_pose_not_a_weights_error() {
     assert!(e.to_string().contains("4 views tried"), "{e}");
 }
 
-/// The descriptor, counting the images it is given.
-struct Counting {
-    seen: std::sync::atomic::AtomicUsize,
-}
-
-impl FeatureExtractor for Counting {
-    fn name(&self) -> &str {
-        "counting"
-    }
-    fn extract(
-        &self,
-        image: &RgbImage,
-        crop: Option<universal6d_pipeline::CropRect>,
-    ) -> Result<FeatureMap, Features2dError> {
-        self.seen.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        DenseDescriptor::default().extract(image, crop)
-    }
-}
-
 #[test]
 fn the_feature_field_has_its_views_and_reuses_the_matching_ones() {
     let mesh = reference_instance(&universal6d_pipeline::Category::Mug, 0).unwrap();
@@ -180,7 +164,7 @@ fn the_feature_field_has_its_views_and_reuses_the_matching_ones() {
     // views are at azimuths 0, 90, 180 and 270: 8 and 12 azimuths include
     // all four, 6 (every 60°) only 0 and 180.
     for (n, field, extracted) in [(0, 4, 4), (4, 4, 4), (6, 6, 8), (8, 8, 8), (12, 12, 12)] {
-        let backend = Arc::new(Counting { seen: 0.into() });
+        let backend = Arc::new(Counting::default());
         let mut config = EstimatorConfig::default();
         config.hypotheses.feature_views = n;
         let est = Estimator::builder()
@@ -193,11 +177,7 @@ fn the_feature_field_has_its_views_and_reuses_the_matching_ones() {
             .unwrap();
         assert_eq!(r.view_count(), 4, "feature_views = {n}");
         assert_eq!(r.feature_view_count(), field, "feature_views = {n}");
-        assert_eq!(
-            backend.seen.load(std::sync::atomic::Ordering::SeqCst),
-            extracted,
-            "feature_views = {n}"
-        );
+        assert_eq!(backend.seen(), extracted, "feature_views = {n}");
     }
     // Without the feature term there is nothing to read: no extra views.
     let mut config = EstimatorConfig::default();

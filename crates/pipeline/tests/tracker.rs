@@ -4,31 +4,15 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use universal6d_pipeline::{
-    CameraMotion, Category, CropRect, DenseDescriptor, Estimator, FeatureExtractor, FeatureMap,
-    Features2dError, PipelineError, RgbImage, Sim3, TrackStatus, Tracker, TrackerConfig,
+    CameraMotion, Category, DenseDescriptor, Estimator, PipelineError, Sim3, TrackStatus, Tracker,
+    TrackerConfig,
 };
 use universal6d_synth::{SceneObject, Sequence, SequenceConfig};
 
-/// The descriptor, counting its forwards.
-#[derive(Default)]
-struct Counting(DenseDescriptor, AtomicUsize);
-
-impl FeatureExtractor for Counting {
-    fn name(&self) -> &str {
-        "counting"
-    }
-    fn extract(
-        &self,
-        image: &RgbImage,
-        crop: Option<CropRect>,
-    ) -> Result<FeatureMap, Features2dError> {
-        self.1.fetch_add(1, Ordering::SeqCst);
-        self.0.extract(image, crop)
-    }
-}
+mod common;
+use common::Counting;
 
 /// Rotation error (degrees; about the up axis only for the lathe
 /// categories) and translation error (metres) of `pose` against `gt`.
@@ -75,7 +59,7 @@ fn tracked_frames_follow_the_object_without_a_forward_or_a_mask() {
         })
         .collect();
     assert!(trackers.len() >= 3);
-    let before = counting.1.load(Ordering::SeqCst);
+    let before = counting.seen();
     let mut worst = (0.0f64, 0.0f64);
     let mut tracked = 0;
     for i in 1..seq.len() {
@@ -97,7 +81,7 @@ fn tracked_frames_follow_the_object_without_a_forward_or_a_mask() {
     // No forward after the start; 24 frames of every object followed
     // inside the strictest NOCS bin, 5 degrees and 2 cm, on every frame
     // (this sequence's worst frame: 2.9 degrees, 1.02 cm).
-    assert_eq!(counting.1.load(Ordering::SeqCst), before);
+    assert_eq!(counting.seen(), before);
     assert!(tracked >= 24 * 3, "{tracked}");
     assert!(worst.0 < 5.0 && worst.1 < 0.02, "worst {worst:?}");
 }
@@ -123,11 +107,11 @@ fn a_lost_object_is_estimated_again_and_the_first_frame_needs_a_mask() {
     let mut off = o.pose;
     off.translation.x += 0.3;
     t.start(off, o.extents, o.true_mask.clone());
-    let before = counting.1.load(Ordering::SeqCst);
+    let before = counting.seen();
     let f1 = seq.frame(1).unwrap();
     let gt = f1.objects.iter().find(|g| g.id == o.id).unwrap();
     let s = t.track(&f1.frame, Some(&gt.mask)).unwrap();
-    assert!(counting.1.load(Ordering::SeqCst) > before);
+    assert!(counting.seen() > before);
     assert_eq!(s.reinitialisations, 1);
     assert!(s.estimate.is_some());
     assert!(matches!(
