@@ -401,6 +401,8 @@ pub(crate) fn rows(
         plain.feature_views = 0;
         let mut sqrt = HypothesisConfig::default();
         sqrt.feature_views = 0;
+        let mut one_ring = HypothesisConfig::default();
+        one_ring.feature_upper_elevation_deg = None;
         let mut best4 = plain;
         best4.local_fit = 4;
         best4.two_sided_fit = false;
@@ -460,9 +462,14 @@ pub(crate) fn rows(
                 "+ the feature term weighed by its square root",
             ),
             (
+                one_ring,
+                UprightConfig::default(),
+                "+ the feature term read from 8 reference views",
+            ),
+            (
                 HypothesisConfig::default(),
                 UprightConfig::default(),
-                "+ the feature term read from 8 reference views (default)",
+                "+ and from 8 more at 50° elevation (default)",
             ),
             (
                 upright_fit,

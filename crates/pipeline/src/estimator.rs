@@ -839,8 +839,9 @@ impl Estimator {
 
     /// The views the hypotheses' feature agreement reads from
     /// ([`crate::HypothesisConfig::feature_views`]): the matching views, or
-    /// that many azimuths at their elevation, each matching view reused
-    /// where its azimuth is one of them.
+    /// that many azimuths at their elevation (and as many at
+    /// [`crate::HypothesisConfig::feature_upper_elevation_deg`]), each
+    /// matching view reused where it is one of them.
     fn feature_field(
         &self,
         mesh: &Mesh,
@@ -854,19 +855,29 @@ impl Estimator {
                 .map(|(p, r, f)| FieldView::new(p, r, f))
                 .collect());
         }
-        let plans = canonical_views(
+        let mut plans = canonical_views(
             mesh,
             n,
             self.config.elevation_deg,
             self.config.fill,
             self.config.crop_size,
         )?;
+        if let Some(e) = hyp.feature_upper_elevation_deg {
+            plans.extend(canonical_views(
+                mesh,
+                n,
+                e,
+                self.config.fill,
+                self.config.crop_size,
+            )?);
+        }
         let reused: Vec<Option<usize>> = plans
             .iter()
             .map(|p| {
-                views
-                    .iter()
-                    .position(|(q, _, _)| (q.azimuth_deg - p.azimuth_deg).abs() < 1e-9)
+                views.iter().position(|(q, _, _)| {
+                    (q.azimuth_deg - p.azimuth_deg).abs() < 1e-9
+                        && (q.elevation_deg - p.elevation_deg).abs() < 1e-9
+                })
             })
             .collect();
         let renders: Vec<Option<Rendering>> = plans

@@ -243,27 +243,37 @@ pub struct HypothesisConfig {
     /// 3.0 %; 0 → 82.3, 4.4 %: the features still settle front and back,
     /// weighed less.
     pub feature_exponent: f64,
-    /// Reference views the feature agreement reads from: this many
-    /// azimuths, evenly spaced at the matching views' elevation, rendered
-    /// and extracted once when the reference is built (a matching view is
-    /// reused where its azimuth is one of them: 8 costs 4 more forwards per
-    /// reference, none per object); at most [`EstimatorConfig::views`]: the
-    /// matching views only. The feature agreement of a hypothesis mixes,
-    /// at each surface point, the views that see it from its side, and
-    /// DINOv2 features depend on the view: a hypothesis seen from one of the
-    /// few views' directions reads features of its own context and agrees
-    /// more than one seen from between them. With the 4 matching views,
-    /// spins by multiples of 90° of a view's pose won on that bias: on seed
-    /// 4's mug the pose 131° off had feature agreement 0.663 against
-    /// 0.535-0.571 for the poses within 7°; with 8 views, 0.652 against
-    /// 0.632-0.640. 8 by default. Synthetic seeds 0-99 as shot, full
-    /// method, 4 → 8 (12, 24): mug handle-aware median error 56.4° →
-    /// 15.7° (15.7°, 14.7°), flips 8.8 → 7.9 % (8.2, 8.5), cameras'
-    /// 10°5cm 60.0 → 65.5 (63.6, 63.6; the 4-view run also lacked the fix
-    /// of a view whose matches all weigh zero, one camera); held-out seeds
-    /// 300-329: handle 5.8° → 4.6°, 10°5cm 84.2 → 83.5, one more camera
-    /// flipped (1 of 25).
+    /// Reference views the feature agreement reads from, per ring: this
+    /// many azimuths, evenly spaced at the matching views' elevation (and
+    /// as many at [`HypothesisConfig::feature_upper_elevation_deg`]),
+    /// rendered and extracted once when the reference is built (a matching
+    /// view is reused where it is one of them: 8 azimuths on two rings cost
+    /// 12 more forwards per reference, none per object); at most
+    /// [`EstimatorConfig::views`]: the matching views only. The feature
+    /// agreement of a hypothesis mixes, at each surface point, the views
+    /// that see it from its side, and DINOv2 features depend on the view: a
+    /// hypothesis seen from one of the few views' directions reads features
+    /// of its own context and agrees more than one seen from between them.
+    /// With the 4 matching views, spins by multiples of 90° of a view's pose
+    /// won on that bias: on seed 4's mug the pose 131° off had feature
+    /// agreement 0.663 against 0.535-0.571 for the poses within 7°; with 8
+    /// views, 0.652 against 0.632-0.640. 8 by default. Synthetic seeds 0-99
+    /// as shot, full method, one ring, 4 → 8 (12, 24) views: mug
+    /// handle-aware median error 56.4° → 15.7° (15.7°, 14.7°), flips 8.8 →
+    /// 7.9 % (8.2, 8.5), cameras' 10°5cm 60.0 → 65.5 (63.6, 63.6; the
+    /// 4-view run also lacked the fix of a view whose matches all weigh
+    /// zero, one camera); held-out seeds 300-329: handle 5.8° → 4.6°,
+    /// 10°5cm 84.2 → 83.5, one more camera flipped (1 of 25).
     pub feature_views: usize,
+    /// Elevation of a second ring of [`HypothesisConfig::feature_views`]
+    /// feature views, degrees (`None`: one ring, at the matching views'
+    /// 20°). The targets are seen from above at many elevations (the
+    /// synthetic scenes 10-70°), and the ring at 20° is far from the higher
+    /// ones. 50° by default. Seeds 0-99 as shot, full method, 8 views on
+    /// one ring → two: mug handle-aware median error 15.7° → 7.0°, mugs'
+    /// 10°2cm 74.2 → 80.3, mean 5°2cm 51.7 → 52.5, flips 7.9 % either way,
+    /// cameras' 10°5cm 65.5 → 63.6 (one camera).
+    pub feature_upper_elevation_deg: Option<f64>,
     /// Do not count rendered pixels outside the mask that the observed
     /// depth says may be hidden (occlusion, truncated masks).
     pub visible_iou: bool,
@@ -343,6 +353,7 @@ impl HypothesisConfig {
         size_refit: false,
         feature_exponent: 1.0,
         feature_views: 0,
+        feature_upper_elevation_deg: None,
     };
 
     /// The hypotheses and scoring of the first release: every view and 7
@@ -376,6 +387,7 @@ impl Default for HypothesisConfig {
             size_refit: true,
             feature_exponent: 0.5,
             feature_views: 8,
+            feature_upper_elevation_deg: Some(50.0),
             ..Self::SPINS_ONLY
         }
     }
@@ -549,6 +561,15 @@ impl EstimatorConfig {
                 "hypotheses.feature_exponent",
                 w,
                 "a finite exponent >= 0 (0: features do not count)",
+            );
+        }
+        if let Some(e) = self.hypotheses.feature_upper_elevation_deg
+            && !(e.is_finite() && e.abs() < 90.0)
+        {
+            return bad(
+                "hypotheses.feature_upper_elevation_deg",
+                e,
+                "an elevation strictly between -90 and 90 degrees, or None",
             );
         }
         let t = self.hypotheses.depth_tolerance_m;

@@ -160,13 +160,23 @@ fn features_that_match_nothing_give_no_pose_not_a_weights_error() {
 #[test]
 fn the_feature_field_has_its_views_and_reuses_the_matching_ones() {
     let mesh = reference_instance(&universal6d_pipeline::Category::Mug, 0).unwrap();
-    // (feature_views, views in the field, images extracted). The 4 matching
-    // views are at azimuths 0, 90, 180 and 270: 8 and 12 azimuths include
-    // all four, 6 (every 60°) only 0 and 180.
-    for (n, field, extracted) in [(0, 4, 4), (4, 4, 4), (6, 6, 8), (8, 8, 8), (12, 12, 12)] {
+    // (feature_views, second ring, views in the field, images extracted).
+    // The 4 matching views are at azimuths 0, 90, 180 and 270 and 20°
+    // elevation: 8 and 12 azimuths include all four, 6 (every 60°) only 0
+    // and 180, and a second ring none.
+    for (n, upper, field, extracted) in [
+        (0, None, 4, 4),
+        (4, None, 4, 4),
+        (6, None, 6, 8),
+        (8, None, 8, 8),
+        (12, None, 12, 12),
+        (8, Some(50.0), 16, 16),
+        (4, Some(50.0), 4, 4),
+    ] {
         let backend = Arc::new(Counting::default());
         let mut config = EstimatorConfig::default();
         config.hypotheses.feature_views = n;
+        config.hypotheses.feature_upper_elevation_deg = upper;
         let est = Estimator::builder()
             .extractor(backend.clone())
             .config(config)

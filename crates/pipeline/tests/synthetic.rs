@@ -157,6 +157,20 @@ fn builder_and_inputs_fail_clearly() {
         .unwrap_err();
     assert!(e.to_string().contains("hypotheses.feature_exponent"), "{e}");
     let e = Estimator::builder()
+        .extractor(Arc::new(DenseDescriptor::default()))
+        .config({
+            let mut c = EstimatorConfig::default();
+            c.hypotheses.feature_upper_elevation_deg = Some(90.0);
+            c
+        })
+        .build()
+        .unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("hypotheses.feature_upper_elevation_deg"),
+        "{e}"
+    );
+    let e = Estimator::builder()
         .weighted_extractor(Arc::new(DenseDescriptor::default()), f32::NAN)
         .build()
         .unwrap_err();
