@@ -267,7 +267,10 @@ impl Row {
                 Some(e)
             }
             Err(err) => {
-                eprintln!("\nwarning: {label} failed on a {}: {}", gt.category, err.0);
+                eprintln!(
+                    "\nwarning: {label} failed on {} {id}: {}",
+                    gt.category, err.0
+                );
                 t.failures += 1;
                 t.results.push(ObjectResult::miss(gt));
                 None
