@@ -811,18 +811,11 @@ impl Estimator {
             self.config.fill,
             self.config.crop_size,
         )?;
-        let renders: Vec<Rendering> = plans
-            .iter()
-            .map(|p| self.renderer.render(&mesh, &p.pose, &p.intrinsics))
-            .collect::<Result<_, _>>()?;
-        let inputs: Vec<(&RgbImage, Option<CropRect>)> =
-            renders.iter().map(|r| (&r.color, None)).collect();
-        let feats = self.extract(&inputs)?;
+        let rendered = self.render_features(&mesh, &plans.iter().collect::<Vec<_>>())?;
         let views: Vec<(ViewPlan, Rendering, FeatureMap)> = plans
             .into_iter()
-            .zip(renders)
-            .zip(feats)
-            .map(|((p, r), f)| (p, r, f))
+            .zip(rendered)
+            .map(|(p, (r, f))| (p, r, f))
             .collect();
         let field = self.feature_field(&mesh, &views)?;
         Ok(ReferenceModel {
@@ -835,6 +828,23 @@ impl Estimator {
             views,
             field,
         })
+    }
+
+    /// Renders `mesh` in each of `plans` and extracts the renderings'
+    /// features in one batch.
+    fn render_features(
+        &self,
+        mesh: &Mesh,
+        plans: &[&ViewPlan],
+    ) -> Result<Vec<(Rendering, FeatureMap)>, PipelineError> {
+        let renders: Vec<Rendering> = plans
+            .iter()
+            .map(|p| self.renderer.render(mesh, &p.pose, &p.intrinsics))
+            .collect::<Result<_, _>>()?;
+        let inputs: Vec<(&RgbImage, Option<CropRect>)> =
+            renders.iter().map(|r| (&r.color, None)).collect();
+        let feats = self.extract(&inputs)?;
+        Ok(renders.into_iter().zip(feats).collect())
     }
 
     /// The views the hypotheses' feature agreement reads from
@@ -880,29 +890,24 @@ impl Estimator {
                 })
             })
             .collect();
-        let renders: Vec<Option<Rendering>> = plans
+        let missing: Vec<&ViewPlan> = plans
             .iter()
             .zip(&reused)
-            .map(|(p, r)| match r {
-                Some(_) => Ok(None),
-                None => self.renderer.render(mesh, &p.pose, &p.intrinsics).map(Some),
-            })
-            .collect::<Result<_, _>>()?;
-        let inputs: Vec<(&RgbImage, Option<CropRect>)> =
-            renders.iter().flatten().map(|r| (&r.color, None)).collect();
-        let mut feats = self.extract(&inputs)?.into_iter();
+            .filter_map(|(p, r)| r.is_none().then_some(p))
+            .collect();
+        let mut extra = self.render_features(mesh, &missing)?.into_iter();
         let mut field = Vec::with_capacity(plans.len());
-        for ((p, r), render) in plans.iter().zip(&reused).zip(&renders) {
-            match (r, render) {
-                (Some(i), _) => {
-                    field.push(FieldView::new(&views[*i].0, &views[*i].1, &views[*i].2))
+        for (p, r) in plans.iter().zip(&reused) {
+            match r {
+                Some(i) => {
+                    let (q, render, f) = &views[*i];
+                    field.push(FieldView::new(q, render, f));
                 }
-                (None, Some(render)) => {
-                    if let Some(f) = feats.next() {
-                        field.push(FieldView::new(p, render, &f));
+                None => {
+                    if let Some((render, f)) = extra.next() {
+                        field.push(FieldView::new(p, &render, &f));
                     }
                 }
-                (None, None) => {}
             }
         }
         Ok(field)
