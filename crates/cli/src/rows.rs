@@ -399,12 +399,14 @@ pub(crate) fn rows(
         visible.visible_iou = true;
         // Until the last step the feature term counts fully, as it did
         // when those steps were made.
-        let mut plain = HypothesisConfig::default();
+        let mut two_rings = HypothesisConfig::default();
+        two_rings.upright_refit = false;
+        let mut plain = two_rings;
         plain.feature_exponent = 1.0;
         plain.feature_views = 0;
-        let mut sqrt = HypothesisConfig::default();
+        let mut sqrt = two_rings;
         sqrt.feature_views = 0;
-        let mut one_ring = HypothesisConfig::default();
+        let mut one_ring = two_rings;
         one_ring.feature_upper_elevation_deg = None;
         let mut best4 = plain;
         best4.local_fit = 4;
@@ -470,9 +472,14 @@ pub(crate) fn rows(
                 "+ the feature term read from 8 reference views",
             ),
             (
+                two_rings,
+                UprightConfig::default(),
+                "+ and from 8 more at 50° elevation",
+            ),
+            (
                 HypothesisConfig::default(),
                 UprightConfig::default(),
-                "+ and from 8 more at 50° elevation (default)",
+                "+ upright hypotheses also fitted upright at the target's size (default)",
             ),
             (
                 upright_fit,

@@ -1426,6 +1426,18 @@ impl Estimator {
                         pose: fitted,
                         ..candidates[i]
                     })?;
+                    let normal = up.filter(|_| hyp.upright_refit && stood);
+                    if let Some(refit) =
+                        upright_refit(&reference.mesh, &scored[i].pose, points, &hyp, normal)?
+                    {
+                        let again = score(&Candidate {
+                            pose: refit,
+                            ..candidates[i]
+                        })?;
+                        if key(&again) > key(&h) {
+                            h = again;
+                        }
+                    }
                     h.fitted = true;
                     Ok((i, h))
                 })
@@ -1478,6 +1490,33 @@ fn hypothesis_fit(hyp: &crate::HypothesisConfig) -> IcpConfig {
     let mut icp = IcpConfig::classical(8, hyp.two_sided_fit);
     icp.hidden_tolerance_m = hyp.visible_fit.then_some(hyp.depth_tolerance_m);
     icp
+}
+
+/// [`HypothesisConfig::upright_refit`]'s fit of an upright hypothesis at
+/// `pose`: about the plane's `normal` only, from a start at the target's
+/// size, the posed vertices beyond the frame left out. `None` without a
+/// normal.
+///
+/// [`HypothesisConfig::upright_refit`]: crate::HypothesisConfig::upright_refit
+fn upright_refit(
+    mesh: &Mesh,
+    pose: &Sim3,
+    points: &RefineTarget,
+    hyp: &crate::HypothesisConfig,
+    normal: Option<Vector3<f64>>,
+) -> Result<Option<Sim3>, PipelineError> {
+    let Some(axis) = normal.and_then(|n| Unit::try_new(n, 1e-9)) else {
+        return Ok(None);
+    };
+    let start = if points.known_scale {
+        *pose
+    } else {
+        size_matched(mesh, pose, points, hyp.depth_tolerance_m)?.map_or(*pose, |(s, _)| s)
+    };
+    let mut icp = hypothesis_fit(hyp);
+    icp.fixed_axis = Some(axis);
+    icp.beyond_frame_hidden = true;
+    Ok(Some(icp_fit(mesh, &start, points, &icp)?))
 }
 
 /// Milliseconds since `t`.

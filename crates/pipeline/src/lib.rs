@@ -315,6 +315,23 @@ pub struct HypothesisConfig {
     /// robust-pose work. For objects known to stand on the plane, turn it
     /// on.
     pub upright_fit: bool,
+    /// Fit each hypothesis stood upright a second way, and keep whichever
+    /// of its two fits scores higher: turning only about the plane's
+    /// normal, from a start at the target's size
+    /// ([`universal6d_refine::size_matched`]), with the posed vertices
+    /// beyond the frame's border left out of the pairs
+    /// ([`universal6d_refine::IcpConfig::beyond_frame_hidden`]). The free
+    /// fit of [`HypothesisConfig::local_fit`] can tilt an upright object
+    /// and shrink it to the part it sees (an object cut by the border, or
+    /// by its mask); this fit cannot, and a tilted object keeps its free
+    /// fit when that scores higher. Unlike
+    /// [`HypothesisConfig::upright_fit`], no free fit is lost. One more
+    /// fit and score per upright hypothesis (8 per view, 1 for bottles,
+    /// bowls and cans); not in the paper. Synthetic seeds 0-29 (107
+    /// objects), full method, 10°5cm and flip rate, off → on: as shot
+    /// 79.9 → 82.7, 10.4 → 7.7 %; occlusion 35 % 63.2 → 66.9,
+    /// 18.1 → 11.2 %; see the robust-pose closing note for every table.
+    pub upright_refit: bool,
     /// Fit the winning hypothesis once more, from a start rescaled so that
     /// the surface it shows spreads as far as the target's depth points
     /// ([`universal6d_refine::size_matched`]), and keep that fit when it
@@ -350,6 +367,7 @@ impl HypothesisConfig {
         two_sided_fit: false,
         visible_fit: false,
         upright_fit: false,
+        upright_refit: false,
         size_refit: false,
         feature_exponent: 1.0,
         feature_views: 0,
@@ -384,6 +402,7 @@ impl Default for HypothesisConfig {
             two_sided_fit: true,
             visible_fit: true,
             upright_fit: false,
+            upright_refit: true,
             size_refit: true,
             feature_exponent: 0.5,
             feature_views: 8,

@@ -6,9 +6,11 @@
 use std::sync::Arc;
 
 use nalgebra::{Point3, Vector3};
-use universal6d_core::{DepthImage, Intrinsics, Mask, RgbImage, RgbdFrame};
+use universal6d_core::{Category, DepthImage, Intrinsics, Mask, RgbImage, RgbdFrame};
 use universal6d_features2d::DenseDescriptor;
-use universal6d_pipeline::{Estimator, SMALL_MASK_PX, Warning, input_warnings, upright_roll};
+use universal6d_pipeline::{
+    Estimator, EstimatorConfig, SMALL_MASK_PX, Warning, input_warnings, upright_roll,
+};
 use universal6d_registration::support_plane;
 use universal6d_synth::{SceneConfig, generate, reference_instance};
 
@@ -157,4 +159,53 @@ fn a_rolled_camera_gives_the_same_pose() {
         }
     }
     assert!(symmetric >= 1);
+}
+
+#[test]
+fn a_bowl_cut_by_the_border_is_refitted_upright_at_its_size() {
+    // Scene 26's fourth object: an untilted bowl that the image's right
+    // border cuts near its middle. The free fits of its hypotheses shrink
+    // it to the part in view and tilt it; the upright refit
+    // (`HypothesisConfig::upright_refit`) stands it on the table at nearly
+    // its size, and wins.
+    let scene = generate(26, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[3];
+    assert_eq!(o.category, Category::Bowl);
+    assert!(!o.tilted);
+    assert!(input_warnings(&scene.frame, &o.mask).contains(&Warning::MaskAtBorder));
+    // Tilt of the up axis (degrees), size over the truth's, centre error (cm).
+    let run = |refit: bool| {
+        let mut config = EstimatorConfig::default();
+        config.hypotheses.upright_refit = refit;
+        let est = Estimator::builder()
+            .extractor(Arc::new(DenseDescriptor::default()))
+            .config(config)
+            .build()
+            .unwrap();
+        let r = est
+            .reference(
+                reference_instance(&o.category, 0).unwrap(),
+                o.category.clone(),
+            )
+            .unwrap();
+        let e = est.estimate_coarse(&scene.frame, &o.mask, &r).unwrap();
+        let tilt = (e.pose.rotation * Vector3::y())
+            .angle(&(o.pose.rotation * Vector3::y()))
+            .to_degrees();
+        let size = e.pose.scale * e.extents.norm() / (o.pose.scale * o.extents.norm());
+        let cm = (e.pose.translation - o.pose.translation).norm() * 100.0;
+        eprintln!("upright refit {refit}: tilt {tilt:.1} deg, size {size:.3}, {cm:.1} cm");
+        (tilt, size, cm)
+    };
+    // Measured when written: 51.3 deg, 0.431 of the size, 7.5 cm without;
+    // 0.0 deg, 0.885, 1.6 cm with.
+    let (tilt, size, cm) = run(false);
+    assert!(
+        tilt > 45.0 && size < 0.5 && cm > 5.0,
+        "without: {tilt} {size} {cm}"
+    );
+    let (tilt, size, cm) = run(true);
+    assert!(tilt < 1.0, "with: tilted {tilt} deg");
+    assert!(size > 0.8 && size < 1.0, "with: size {size}");
+    assert!(cm < 2.0, "with: {cm} cm");
 }

@@ -34,6 +34,17 @@ pub struct IcpConfig {
     /// supporting plane, stays upright and only its azimuth, position and
     /// size are fitted. `None`: free rotation.
     pub fixed_axis: Option<Unit<Vector3<f64>>>,
+    /// With [`IcpConfig::hidden_tolerance_m`]: a posed vertex that lands
+    /// in the crop beyond the frame's border
+    /// ([`RefineTarget::beyond_frame`]) may be there too (an object cut off
+    /// by the border), and takes no part in the pairs. Without it such a
+    /// vertex is pulled back into the image, and a large object cut by the
+    /// border is fitted at the size of its visible part. Off by default: a
+    /// freely turning fit can then slide a wrong pose out of the image,
+    /// where nothing contradicts it (on held-out scenes a laptop cut by the
+    /// border went from 6° to 73° off when its free fit could); with
+    /// [`IcpConfig::fixed_axis`] it cannot turn that far.
+    pub beyond_frame_hidden: bool,
 }
 
 impl IcpConfig {
@@ -56,6 +67,7 @@ impl Default for IcpConfig {
             two_sided: false,
             hidden_tolerance_m: None,
             fixed_axis: None,
+            beyond_frame_hidden: false,
         }
     }
 }
@@ -322,11 +334,17 @@ fn icp_rounds(
 /// Whether the posed point `p` lands in the crop outside the target mask
 /// where the observed depth is in front of it or at its depth (within
 /// `tolerance`): it may be hidden there. Unlike the refinement's rule
-/// ([`RefineTarget::ignore_hidden`]), a point beyond the frame is not: there
-/// nothing would contradict a wrong hypothesis that slid out of the image
-/// (on held-out scenes a laptop cut by the border went from 6° to 73° off
-/// when its fit could).
-fn maybe_hidden(target: &RefineTarget, p: &Point3<f64>, tolerance: f64) -> bool {
+/// ([`RefineTarget::ignore_hidden`]), a point beyond the frame is not,
+/// unless `beyond_frame` says so ([`IcpConfig::beyond_frame_hidden`]):
+/// there nothing would contradict a wrong hypothesis that slid out of the
+/// image (on held-out scenes a laptop cut by the border went from 6° to 73°
+/// off when its free fit could).
+fn maybe_hidden(
+    target: &RefineTarget,
+    p: &Point3<f64>,
+    tolerance: f64,
+    beyond_frame: bool,
+) -> bool {
     let k = &target.intrinsics;
     let Some((x, y)) = k.project(p) else {
         return false;
@@ -335,6 +353,9 @@ fn maybe_hidden(target: &RefineTarget, p: &Point3<f64>, tolerance: f64) -> bool 
         return false;
     }
     let i = y as usize * k.width as usize + x as usize;
+    if beyond_frame && target.is_beyond_frame(i) {
+        return true;
+    }
     let outside = !target.mask.get(i).copied().unwrap_or(true);
     outside
         && target
@@ -364,7 +385,7 @@ fn trimmed_pairs(
     )?;
     if let Some(tolerance) = cfg.hidden_tolerance_m {
         for (v, p) in visible.iter_mut().zip(&posed) {
-            if *v && maybe_hidden(target, p, tolerance) {
+            if *v && maybe_hidden(target, p, tolerance, cfg.beyond_frame_hidden) {
                 *v = false;
             }
         }

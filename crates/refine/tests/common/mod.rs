@@ -9,6 +9,7 @@ use universal6d_render::{CpuRasterizer, Renderer};
 use universal6d_synth::reference_instance;
 
 /// The camera, mug and laptop the ICP tests fit.
+#[allow(dead_code)] // not every test file uses it
 pub const CATEGORIES: [Category; 3] = [Category::Camera, Category::Mug, Category::Laptop];
 
 /// The reference instance `seed` of `category` at `rotation`, 0.25 m in
