@@ -64,3 +64,39 @@ fn coarse_stage_with_dinov2() {
     let mean_rot = r.iter().map(|x| x.rot_deg).sum::<f64>() / r.len() as f64;
     assert!(mean_rot < 20.0, "mean rotation error {mean_rot}");
 }
+
+#[test]
+fn the_real_bottle_refitted_upright_is_not_tilted_again() {
+    // The bottle's hypotheses stood upright win after their upright refit
+    // (about the table's normal, at the target's size). The winner's size
+    // refit used to fit it again freely, which tilted it by 8.0° and won by
+    // a few percent of score; a winner of the upright refit is kept as it
+    // is (measured when written, classical descriptor: 0.3°, 0.9 cm).
+    let _ = require_data!();
+    let data = universal6d_tests::data_root();
+    let gt = sample_frame(&data).unwrap();
+    let est = Estimator::new(Arc::new(DenseDescriptor::default()));
+    let o = gt
+        .objects
+        .iter()
+        .find(|o| o.category.name() == "bottle")
+        .unwrap();
+    let reference = est
+        .reference(
+            wild6d_template(&data, &o.category).unwrap(),
+            o.category.clone(),
+        )
+        .unwrap();
+    let e = est.estimate_coarse(&gt.frame, &o.mask, &reference).unwrap();
+    let r = ObjectResult::new(
+        &o.gt,
+        &ObjectPose::new(o.category.clone(), e.pose, e.extents),
+        IouMode::Corrected,
+    );
+    eprintln!(
+        "bottle: rot {:.2} deg, trans {:.2} cm",
+        r.rot_deg, r.trans_cm
+    );
+    assert!(r.rot_deg < 2.0, "tilted {:.2} deg", r.rot_deg);
+    assert!(r.trans_cm < 2.0, "{:.2} cm", r.trans_cm);
+}

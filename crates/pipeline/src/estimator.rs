@@ -1407,6 +1407,8 @@ impl Estimator {
         }
         let key = |h: &Hypothesis| h.compare.map_or(f64::NEG_INFINITY, |c| c.score());
         let mut points = None;
+        // Which hypotheses the upright refit won.
+        let mut refitted_upright = vec![false; scored.len()];
         if hyp.local_fit > 0 {
             let mut target = RefineTarget::from_frame(frame, mask, 64, 300)?;
             target.known_scale = self.config.known_scale;
@@ -1427,6 +1429,7 @@ impl Estimator {
                         ..candidates[i]
                     })?;
                     let normal = up.filter(|_| hyp.upright_refit && stood);
+                    let mut upright = false;
                     if let Some(refit) =
                         upright_refit(&reference.mesh, &scored[i].pose, points, &hyp, normal)?
                     {
@@ -1436,20 +1439,27 @@ impl Estimator {
                         })?;
                         if key(&again) > key(&h) {
                             h = again;
+                            upright = true;
                         }
                     }
                     h.fitted = true;
-                    Ok((i, h))
+                    Ok((i, h, upright))
                 })
                 .collect::<Result<Vec<_>, PipelineError>>()?;
-            for (i, h) in fits {
+            for (i, h, upright) in fits {
                 scored[i] = h;
+                refitted_upright[i] = upright;
             }
         }
         let chosen = argmax(&scored).unwrap_or(chosen);
         // The winner refitted from a start at the target's size, kept if it
-        // scores higher (`HypothesisConfig::size_refit`).
-        if let Some(points) = points.as_ref().filter(|p| hyp.size_refit && !p.known_scale) {
+        // scores higher (`HypothesisConfig::size_refit`). Not a winner of
+        // the upright refit: that fit already started at the target's size,
+        // and a free refit would undo the constraint its free fit lost to.
+        if let Some(points) = points
+            .as_ref()
+            .filter(|p| hyp.size_refit && !p.known_scale && !refitted_upright[chosen])
+        {
             let pose = &scored[chosen].pose;
             if let Some((start, _)) =
                 size_matched(&reference.mesh, pose, points, hyp.depth_tolerance_m)?
