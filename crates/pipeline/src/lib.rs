@@ -342,7 +342,11 @@ pub struct HypothesisConfig {
     /// method (with the refinement's beyond-frame rule): seeds 300-329
     /// IoU50 86.1 → 89.3, 10°5cm 81.4 → 83.5, 5°5cm 65.1 → 64.2; seeds
     /// 200-209 IoU50 90.9 → 96.1, 5°5cm 43.6 → 59.2; see the robust-pose
-    /// closing note for every column.
+    /// closing note for every column. A winner of
+    /// [`HypothesisConfig::upright_refit`] is not refitted: that fit
+    /// already started at the target's size, and a free refit would undo
+    /// the constraint its free fit lost to (it tilted the real frame's
+    /// bottle by 8°).
     pub size_refit: bool,
 }
 
