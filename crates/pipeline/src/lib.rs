@@ -327,10 +327,11 @@ pub struct HypothesisConfig {
     /// fit when that scores higher. Unlike
     /// [`HypothesisConfig::upright_fit`], no free fit is lost. One more
     /// fit and score per upright hypothesis (8 per view, 1 for bottles,
-    /// bowls and cans); not in the paper. Synthetic seeds 0-29 (107
+    /// bowls and cans); not in the paper. Synthetic seeds 0-99 (369
     /// objects), full method, 10°5cm and flip rate, off → on: as shot
-    /// 79.9 → 82.7, 10.4 → 7.7 %; occlusion 35 % 63.2 → 66.9,
-    /// 18.1 → 11.2 %; see the robust-pose closing note for every table.
+    /// 80.4 → 82.2, 7.9 → 6.0 %; rolled 90°, half resolution and 35 %
+    /// occlusion pooled 73.2 → 75.5, 9.9 → 7.7 %; see the robust-pose
+    /// closing note for every table.
     pub upright_refit: bool,
     /// Fit the winning hypothesis once more, from a start rescaled so that
     /// the surface it shows spreads as far as the target's depth points
