@@ -28,12 +28,7 @@ fn first_object() -> (universal6d_synth::Scene, Estimator, ReferenceModel) {
         .unwrap();
     let est = coarse();
     let o = &scene.objects[0];
-    let reference = est
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
+    let reference = common::procedural(&est, &o.category);
     (scene, est, reference)
 }
 
@@ -77,12 +72,7 @@ fn a_reference_from_another_estimator_is_refused() {
         .extractor(Arc::new(Renamed(DenseDescriptor::default())))
         .build()
         .unwrap();
-    let reference = a
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
+    let reference = common::procedural(&a, &o.category);
     assert_eq!(reference.extractor, a.feature_name());
     match b.estimate(&scene.frame, &o.mask, &reference) {
         Err(PipelineError::ReferenceMismatch {
@@ -138,12 +128,7 @@ fn features_that_match_nothing_give_no_pose_not_a_weights_error() {
         .config(config)
         .build()
         .unwrap();
-    let reference = est
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
+    let reference = common::procedural(&est, &o.category);
     backend
         .target
         .store(true, std::sync::atomic::Ordering::SeqCst);
@@ -336,12 +321,7 @@ fn the_solver_and_the_refiner_are_chosen_in_the_builder() {
     let (ransac, gnc) = (build(false), build(true));
     assert_eq!(ransac.solver_name(), "ransac");
     assert_eq!(gnc.solver_name(), "gnc (warm)");
-    let reference = ransac
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
+    let reference = common::procedural(&ransac, &o.category);
     for est in [&ransac, &gnc] {
         let e = est.estimate(&scene.frame, &o.mask, &reference).unwrap();
         let r = e.refinement.unwrap();

@@ -1,5 +1,6 @@
 //! The robust-pose parts of the coarse stage: the upright roll, warnings on
-//! suspicious inputs, and equivariance under a rolled camera.
+//! suspicious inputs, equivariance under a rolled camera, and the upright
+//! refit of an object cut by the border.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -12,7 +13,9 @@ use universal6d_pipeline::{
     Estimator, EstimatorConfig, SMALL_MASK_PX, Warning, input_warnings, upright_roll,
 };
 use universal6d_registration::support_plane;
-use universal6d_synth::{SceneConfig, generate, reference_instance};
+use universal6d_synth::{SceneConfig, generate};
+
+mod common;
 
 #[test]
 fn upright_roll_stands_the_ground_truth_up_axis_up() {
@@ -117,12 +120,7 @@ fn a_rolled_camera_gives_the_same_pose() {
     let rolled = scene.frame.rolled(180.0).unwrap();
     let mut symmetric = 0;
     for o in &scene.objects {
-        let r = est
-            .reference(
-                reference_instance(&o.category, 0).unwrap(),
-                o.category.clone(),
-            )
-            .unwrap();
+        let r = common::procedural(&est, &o.category);
         let a = est.estimate_coarse(&scene.frame, &o.mask, &r).unwrap();
         let b = est
             .estimate_coarse(&rolled.frame, &rolled.mask(&o.mask), &r)
@@ -182,12 +180,7 @@ fn a_bowl_cut_by_the_border_is_refitted_upright_at_its_size() {
             .config(config)
             .build()
             .unwrap();
-        let r = est
-            .reference(
-                reference_instance(&o.category, 0).unwrap(),
-                o.category.clone(),
-            )
-            .unwrap();
+        let r = common::procedural(&est, &o.category);
         let e = est.estimate_coarse(&scene.frame, &o.mask, &r).unwrap();
         let tilt = (e.pose.rotation * Vector3::y())
             .angle(&(o.pose.rotation * Vector3::y()))

@@ -10,7 +10,9 @@ use universal6d_features2d::DenseDescriptor;
 use universal6d_pipeline::{
     Estimator, EstimatorConfig, HypothesisConfig, HypothesisSource, PipelineError,
 };
-use universal6d_synth::{SceneConfig, generate, reference_instance};
+use universal6d_synth::{SceneConfig, generate};
+
+mod common;
 
 fn estimator(hypotheses: HypothesisConfig) -> Estimator {
     Estimator::builder()
@@ -32,13 +34,7 @@ fn deterministic_and_parallel_equals_sequential() {
     let refs: Vec<_> = scene
         .objects
         .iter()
-        .map(|o| {
-            est.reference(
-                reference_instance(&o.category, 0).unwrap(),
-                o.category.clone(),
-            )
-            .unwrap()
-        })
+        .map(|o| common::procedural(&est, &o.category))
         .collect();
     let jobs: Vec<(&Mask, _)> = scene
         .objects
@@ -112,12 +108,7 @@ fn without_hypotheses_the_most_confident_view_wins() {
     let scene = generate(11, &SceneConfig::default()).unwrap();
     let o = &scene.objects[0];
     let est = estimator(HypothesisConfig::OFF);
-    let r = est
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
+    let r = common::procedural(&est, &o.category);
     let p = est.estimate(&scene.frame, &o.mask, &r).unwrap();
     assert_eq!(p.hypotheses.len(), 1);
     assert!(p.hypotheses[0].compare.is_none());
@@ -178,12 +169,7 @@ fn builder_and_inputs_fail_clearly() {
     let scene = generate(11, &SceneConfig::default()).unwrap();
     let est = estimator(HypothesisConfig::OFF);
     let o = &scene.objects[0];
-    let r = est
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
+    let r = common::procedural(&est, &o.category);
     let (w, h) = scene.frame.color().size();
     let empty = Mask::filled(w, h, false);
     assert!(matches!(
@@ -204,12 +190,7 @@ fn two_fused_backends_run() {
         .build()
         .unwrap();
     assert_eq!(est.feature_name(), "dense-descriptor+dense-descriptor");
-    let r = est
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
+    let r = common::procedural(&est, &o.category);
     assert!(est.estimate(&scene.frame, &o.mask, &r).is_ok());
 }
 
@@ -224,12 +205,7 @@ fn refinement_stage_runs_deterministically_with_every_feature_source() {
         .refinement(RefinementSetup::default())
         .build()
         .unwrap();
-    let r = est
-        .reference(
-            reference_instance(&o.category, 0).unwrap(),
-            o.category.clone(),
-        )
-        .unwrap();
+    let r = common::procedural(&est, &o.category);
     let a = est.estimate(&scene.frame, &o.mask, &r).unwrap();
     let b = est.estimate(&scene.frame, &o.mask, &r).unwrap();
     assert_eq!(a.pose, b.pose);
