@@ -30,8 +30,11 @@
 //!    be hidden, depth agreement, agreement of the target's features with
 //!    the reference views' features at the same surface points (what tells
 //!    a keyboard from the back of a lid, at no extra forward pass) and a
-//!    soft upright prior ([`HypothesisConfig`], [`CompareScore`]); the best
-//!    score wins, after one more fit from a start at the target's size
+//!    soft upright prior ([`HypothesisConfig`], [`CompareScore`]). Each is
+//!    first fitted to the depth points; the upright ones also about the
+//!    plane's normal, keeping the better fit
+//!    ([`HypothesisConfig::upright_refit`]). The best score wins, after one
+//!    more fit from a start at the target's size
 //!    ([`HypothesisConfig::size_refit`]). With hypotheses off, the most
 //!    confident view wins, as in the paper.
 //!
