@@ -1413,6 +1413,8 @@ impl Estimator {
             let mut target = RefineTarget::from_frame(frame, mask, 64, 300)?;
             target.known_scale = self.config.known_scale;
             let points = &*points.insert(target);
+            // The plane's normal as the axis of the fits about it.
+            let axis = up.and_then(|n| Unit::try_new(n, 1e-9));
             let mut order: Vec<usize> = (0..scored.len()).collect();
             order.sort_by(|a, b| key(&scored[*b]).total_cmp(&key(&scored[*a])).then(a.cmp(b)));
             let fits = order[..hyp.local_fit.min(order.len())]
@@ -1420,19 +1422,20 @@ impl Estimator {
                 .map(|&i| {
                     let stood = matches!(candidates[i].source, HypothesisSource::Upright { .. });
                     let mut icp = hypothesis_fit(&hyp);
-                    icp.fixed_axis = up
-                        .filter(|_| hyp.upright_fit && stood)
-                        .and_then(|n| Unit::try_new(n, 1e-9));
+                    icp.fixed_axis = axis.filter(|_| hyp.upright_fit && stood);
                     let fitted = icp_fit(&reference.mesh, &scored[i].pose, points, &icp)?;
                     let mut h = score(&Candidate {
                         pose: fitted,
                         ..candidates[i]
                     })?;
-                    let normal = up.filter(|_| hyp.upright_refit && stood);
                     let mut upright = false;
-                    if let Some(refit) =
-                        upright_refit(&reference.mesh, &scored[i].pose, points, &hyp, normal)?
-                    {
+                    if let Some(refit) = upright_refit(
+                        &reference.mesh,
+                        &scored[i].pose,
+                        points,
+                        &hyp,
+                        axis.filter(|_| hyp.upright_refit && stood),
+                    )? {
                         let again = score(&Candidate {
                             pose: refit,
                             ..candidates[i]
@@ -1503,9 +1506,9 @@ fn hypothesis_fit(hyp: &crate::HypothesisConfig) -> IcpConfig {
 }
 
 /// [`HypothesisConfig::upright_refit`]'s fit of an upright hypothesis at
-/// `pose`: about the plane's `normal` only, from a start at the target's
-/// size, the posed vertices beyond the frame left out. `None` without a
-/// normal.
+/// `pose`: about `axis` (the plane's normal) only, from a start at the
+/// target's size, the posed vertices beyond the frame left out. `None`
+/// without an axis.
 ///
 /// [`HypothesisConfig::upright_refit`]: crate::HypothesisConfig::upright_refit
 fn upright_refit(
@@ -1513,9 +1516,9 @@ fn upright_refit(
     pose: &Sim3,
     points: &RefineTarget,
     hyp: &crate::HypothesisConfig,
-    normal: Option<Vector3<f64>>,
+    axis: Option<Unit<Vector3<f64>>>,
 ) -> Result<Option<Sim3>, PipelineError> {
-    let Some(axis) = normal.and_then(|n| Unit::try_new(n, 1e-9)) else {
+    let Some(axis) = axis else {
         return Ok(None);
     };
     let start = if points.known_scale {
