@@ -373,7 +373,7 @@ pub struct TableArgs {
     /// Also run the ablation rows (1 vs 2 iterations, hypotheses, scaled ICP, refinement variants).
     #[arg(long)]
     pub ablation: bool,
-    /// Only the refinement's ablation rows (scaled ICP, w/o L_g, w/o deformation, lifted 2D features).
+    /// Only the refinement's ablation rows (scaled ICP, w/o L_g, w/o deformation, w/o keeping upright winners upright, lifted 2D features).
     #[arg(long, conflicts_with = "ablation")]
     pub refine_ablation: bool,
     /// Coarse rows that add the robust-pose changes one at a time to the

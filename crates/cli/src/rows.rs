@@ -130,11 +130,12 @@ impl Refinement {
     }
 
     /// The scaled-ICP baseline (20 rounds; no alignment features, every
-    /// target point used).
+    /// target point used, free rotation).
     fn icp() -> Self {
         let mut setup = RefinementSetup::default();
         setup.align = AlignSource::None;
         setup.occlusion_aware = false;
+        setup.keep_upright = false;
         Self {
             setup,
             refiner: Arc::new(ScaledIcp::default()),
@@ -521,6 +522,12 @@ pub(crate) fn rows(
         post.push((
             format!("{base} + refinement w/o deformation"),
             Refinement::adam(no_deform)?,
+        ));
+        let mut tilting = full.clone();
+        tilting.keep_upright = false;
+        post.push((
+            format!("{base} + refinement w/o keeping upright winners upright"),
+            Refinement::adam(tilting)?,
         ));
         let mut lifted = full.clone();
         lifted.align = AlignSource::Lifted2d;

@@ -370,6 +370,13 @@ pub struct PoseEstimate {
     pub upright_roll_deg: Option<f64>,
     /// Whether a supporting plane was found around the mask.
     pub support_plane: bool,
+    /// The supporting plane's normal (camera frame) when the chosen
+    /// hypothesis stands upright on it: its kept fit turned only about the
+    /// normal ([`crate::HypothesisConfig::upright_refit`],
+    /// [`crate::HypothesisConfig::upright_fit`]). The refinement then keeps
+    /// it upright ([`crate::RefinementSetup::keep_upright`]). `None`
+    /// otherwise.
+    pub upright_axis: Option<Vector3<f64>>,
 }
 
 /// Builds an [`Estimator`]: feature backends (fused with weights when
@@ -1147,6 +1154,8 @@ impl Estimator {
                 let mut e = self.coarse_in_view(&rolled.frame, &rmask, reference, up)?;
                 e.timings.render_ms += roll_ms;
                 e.pose = rolled.pose_from_rolled(&e.pose);
+                // The same plane, in the frame's own camera.
+                e.upright_axis = e.upright_axis.and(plane);
                 for h in &mut e.hypotheses {
                     h.pose = rolled.pose_from_rolled(&h.pose);
                 }
@@ -1177,7 +1186,7 @@ impl Estimator {
         frame.check_mask(mask)?;
         let target = self.target_crop(frame, mask, &mut timings)?;
         let (views, diags) = self.fit_views(frame, mask, &target, reference, &mut timings)?;
-        let (candidates, scored, chosen) =
+        let (candidates, scored, chosen, upright) =
             self.choose(frame, mask, &target, reference, &views, up, &mut timings)?;
         timings.total_ms = ms(start);
         Ok(PoseEstimate {
@@ -1193,6 +1202,7 @@ impl Estimator {
             warnings: Vec::new(),
             upright_roll_deg: None,
             support_plane: false,
+            upright_axis: up.filter(|_| upright),
         })
     }
 
@@ -1314,7 +1324,9 @@ impl Estimator {
     /// flips, stood upright) of the most confident view's pose and of the
     /// best-scoring one's, each scored by render-and-compare, the best few
     /// fitted to the depth and scored again. Returns the candidates, their
-    /// hypotheses (same order) and the chosen index.
+    /// hypotheses (same order), the chosen index, and whether the chosen
+    /// hypothesis' kept fit turned only about `up` (it stands upright on
+    /// the plane).
     #[allow(clippy::too_many_arguments)]
     fn choose(
         &self,
@@ -1325,7 +1337,7 @@ impl Estimator {
         views: &[Option<ViewPose>],
         up: Option<Vector3<f64>>,
         timings: &mut Timings,
-    ) -> Result<(Vec<Candidate>, Vec<Hypothesis>, usize), PipelineError> {
+    ) -> Result<(Vec<Candidate>, Vec<Hypothesis>, usize, bool), PipelineError> {
         let best = most_confident(views).ok_or_else(|| {
             PipelineError::NoPose(format!("{} views tried", reference.views.len()))
         })?;
@@ -1353,7 +1365,7 @@ impl Estimator {
             // Scoring is off only without spins, flips or upright poses:
             // the hypotheses are the views' poses.
             let scored = candidates.iter().map(Candidate::unscored).collect();
-            return Ok((candidates, scored, chosen));
+            return Ok((candidates, scored, chosen, false));
         }
         let spins = if rotationally_symmetric(&reference.category) {
             0
@@ -1407,8 +1419,10 @@ impl Estimator {
         }
         let key = |h: &Hypothesis| h.compare.map_or(f64::NEG_INFINITY, |c| c.score());
         let mut points = None;
-        // Which hypotheses the upright refit won.
+        // Which hypotheses the upright refit won, and which kept a fit
+        // that turned only about the plane's normal (either way).
         let mut refitted_upright = vec![false; scored.len()];
+        let mut about_normal = vec![false; scored.len()];
         if hyp.local_fit > 0 {
             let mut target = RefineTarget::from_frame(frame, mask, 64, 300)?;
             target.known_scale = self.config.known_scale;
@@ -1423,6 +1437,7 @@ impl Estimator {
                     let stood = matches!(candidates[i].source, HypothesisSource::Upright { .. });
                     let mut icp = hypothesis_fit(&hyp);
                     icp.fixed_axis = axis.filter(|_| hyp.upright_fit && stood);
+                    let fixed = icp.fixed_axis.is_some();
                     let fitted = icp_fit(&reference.mesh, &scored[i].pose, points, &icp)?;
                     let mut h = score(&Candidate {
                         pose: fitted,
@@ -1446,12 +1461,13 @@ impl Estimator {
                         }
                     }
                     h.fitted = true;
-                    Ok((i, h, upright))
+                    Ok((i, h, upright, fixed || upright))
                 })
                 .collect::<Result<Vec<_>, PipelineError>>()?;
-            for (i, h, upright) in fits {
+            for (i, h, upright, about) in fits {
                 scored[i] = h;
                 refitted_upright[i] = upright;
+                about_normal[i] = about;
             }
         }
         let chosen = argmax(&scored).unwrap_or(chosen);
@@ -1475,11 +1491,12 @@ impl Estimator {
                 if key(&h) > key(&scored[chosen]) {
                     h.fitted = true;
                     scored[chosen] = h;
+                    about_normal[chosen] = false;
                 }
             }
         }
         timings.scoring_ms += ms(t);
-        Ok((candidates, scored, chosen))
+        Ok((candidates, scored, chosen, about_normal[chosen]))
     }
 
     /// Estimates several objects of one frame in parallel (rayon). The

@@ -47,6 +47,9 @@
 //!    [`EstimatorBuilder::refiner`]): Adam on pose, per-axis scale and deformation
 //!    (crate `universal6d-refine`), with 3D features for the alignment loss
 //!    from FPFH, a point network or the lifted 2D features ([`AlignSource`]).
+//!    A winner that stands upright on the plane
+//!    ([`PoseEstimate::upright_axis`]) is refined turning only about the
+//!    plane's normal ([`RefinementSetup::keep_upright`]; not in the paper).
 //!
 //! 6. tracking over a sequence ([`Tracker`]; the paper only proposes it):
 //!    a full estimate on the first frame, then each frame warm-started

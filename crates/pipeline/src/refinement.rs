@@ -62,6 +62,13 @@ pub struct RefinementSetup {
     /// the observed depth (an occluder or a truncated mask may hide the
     /// object there; `RefineTarget::ignore_hidden`). Not in the paper.
     pub occlusion_aware: bool,
+    /// Keep a coarse estimate that stands upright on the supporting plane
+    /// ([`PoseEstimate::upright_axis`]) upright: the refiner turns it only
+    /// about the plane's normal (`RefineTarget::upright_axis`). The coarse
+    /// stage chose that fit over the free one by its score; without this,
+    /// the silhouette and Chamfer terms tilt it again where the reference's
+    /// shape differs or the mask is cut. Not in the paper.
+    pub keep_upright: bool,
 }
 
 impl Default for RefinementSetup {
@@ -73,6 +80,7 @@ impl Default for RefinementSetup {
             mask_size: 64,
             max_points: 500,
             occlusion_aware: true,
+            keep_upright: true,
         }
     }
 }
@@ -214,6 +222,11 @@ impl Estimator {
         let start = Instant::now();
         let mut target = RefineTarget::from_frame(frame, mask, setup.mask_size, setup.max_points)?;
         target.known_scale = self.config.known_scale;
+        if setup.keep_upright {
+            target.upright_axis = coarse
+                .upright_axis
+                .and_then(|n| nalgebra::Unit::try_new(n, 1e-9));
+        }
         if setup.occlusion_aware {
             let rendered =
                 self.renderer

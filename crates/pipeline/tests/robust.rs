@@ -1,6 +1,7 @@
 //! The robust-pose parts of the coarse stage: the upright roll, warnings on
-//! suspicious inputs, equivariance under a rolled camera, and the upright
-//! refit of an object cut by the border.
+//! suspicious inputs, equivariance under a rolled camera, the upright
+//! refit of an object cut by the border, and the refinement of an upright
+//! winner.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -10,7 +11,8 @@ use nalgebra::{Point3, Vector3};
 use universal6d_core::{Category, DepthImage, Intrinsics, Mask, RgbImage, RgbdFrame};
 use universal6d_features2d::DenseDescriptor;
 use universal6d_pipeline::{
-    Estimator, EstimatorConfig, SMALL_MASK_PX, Warning, input_warnings, upright_roll,
+    Estimator, EstimatorConfig, RefinementSetup, SMALL_MASK_PX, Warning, input_warnings,
+    upright_roll,
 };
 use universal6d_registration::support_plane;
 use universal6d_synth::{SceneConfig, generate};
@@ -201,4 +203,54 @@ fn a_bowl_cut_by_the_border_is_refitted_upright_at_its_size() {
     assert!(tilt < 1.0, "with: tilted {tilt} deg");
     assert!(size > 0.8 && size < 1.0, "with: size {size}");
     assert!(cm < 2.0, "with: {cm} cm");
+}
+
+#[test]
+fn the_refinement_keeps_an_upright_winner_upright() {
+    // Scene 6's first object, an untilted camera whose coarse winner stands
+    // upright on the table (`PoseEstimate::upright_axis`). Refined freely,
+    // the silhouette and Chamfer terms against the reference's other
+    // proportions tilt it; `RefinementSetup::keep_upright` turns it about
+    // the normal only.
+    let scene = generate(6, &SceneConfig::default()).unwrap();
+    let o = &scene.objects[0];
+    assert_eq!(o.category, Category::Camera);
+    assert!(!o.tilted);
+    let truth_up = o.pose.rotation * Vector3::y();
+    // Tilt from the truth's up axis and from the estimate's own normal
+    // (degrees), rotation error (degrees), centre error (cm).
+    let run = |keep: bool| {
+        let mut setup = RefinementSetup::default();
+        setup.keep_upright = keep;
+        let est = Estimator::builder()
+            .extractor(Arc::new(DenseDescriptor::default()))
+            .refinement(setup)
+            .build()
+            .unwrap();
+        let r = common::procedural(&est, &o.category);
+        let e = est.estimate(&scene.frame, &o.mask, &r).unwrap();
+        let normal = e.upright_axis.expect("the coarse winner stands upright");
+        let up = e.pose.rotation * Vector3::y();
+        let tilt = up.angle(&truth_up).to_degrees();
+        let off_normal = up.angle(&normal).to_degrees();
+        let deg = o.pose.rotation_angle_deg(&e.pose);
+        let cm = (e.pose.translation - o.pose.translation).norm() * 100.0;
+        eprintln!(
+            "keep upright {keep}: tilt {tilt:.2} deg, {off_normal:.2e} off the normal, {deg:.2} deg, {cm:.2} cm"
+        );
+        (tilt, off_normal, deg, cm)
+    };
+    // Measured when written: free, tilted 9.11 deg, 9.31 deg off, 4.01 cm;
+    // kept, 0.02 deg from the truth's up axis, 2.81 deg off, 3.94 cm.
+    let (free_tilt, _, free_deg, _) = run(false);
+    let (tilt, off_normal, deg, cm) = run(true);
+    assert!(off_normal < 1e-6, "kept: {off_normal} deg off the normal");
+    assert!(
+        free_tilt > 5.0 && free_deg > 5.0,
+        "free: tilted {free_tilt} deg, {free_deg} deg off"
+    );
+    assert!(
+        tilt < 1.0 && deg < 5.0 && cm < 5.0,
+        "kept: {tilt} {deg} deg {cm} cm"
+    );
 }

@@ -1,7 +1,7 @@
 //! Adam (Kingma and Ba 2015) with per-group learning rates; the rotation
 //! steps on the manifold, `R ← exp([δ]×) R`, from its tangent gradient.
 
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Rotation3, Unit, Vector3};
 
 use crate::problem::{Gradient, Params};
 
@@ -54,10 +54,26 @@ impl Adam {
         }
     }
 
-    pub(crate) fn step(&mut self, x: &mut Params, g: &Gradient, lr: &Rates) {
+    /// One step. With `axis` (unit, camera frame) the rotation turns only
+    /// about it: Adam runs on the one angle about the axis (its gradient
+    /// `axis · g`), since Adam's per-component normalisation would turn a
+    /// projected 3-vector step off the axis.
+    pub(crate) fn step(
+        &mut self,
+        x: &mut Params,
+        g: &Gradient,
+        lr: &Rates,
+        axis: Option<&Unit<Vector3<f64>>>,
+    ) {
         self.t += 1;
         let t = self.t;
-        let d = self.rotation.update(&g.rotation, t);
+        let d = match axis {
+            Some(a) => {
+                let about = Vector3::new(a.dot(&g.rotation), 0.0, 0.0);
+                a.into_inner() * self.rotation.update(&about, t).x
+            }
+            None => self.rotation.update(&g.rotation, t),
+        };
         x.rotation = Rotation3::new(-d * lr.rotation) * x.rotation;
         x.translation -= self.translation.update(&g.translation, t) * lr.translation;
         x.log_scale -= self.scale.update(&g.log_scale, t) * lr.scale;

@@ -257,20 +257,19 @@ fn spread(points: &[Point3<f64>]) -> Option<(Point3<f64>, f64)> {
 }
 
 /// [`icp_refine`] with its loss: the trimmed mean nearest-point distance
-/// before each round and at the final pose.
+/// before each round and at the final pose. With
+/// [`RefineTarget::upright_axis`] it turns only about that axis.
 pub(crate) fn icp_trace(
     mesh: &Mesh,
     coarse: &Sim3,
     target: &RefineTarget,
     iterations: usize,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
-    icp_rounds(
-        mesh,
-        coarse,
-        target,
-        &IcpConfig::classical(iterations, false),
-        true,
-    )
+    let cfg = IcpConfig {
+        fixed_axis: target.upright_axis,
+        ..IcpConfig::classical(iterations, false)
+    };
+    icp_rounds(mesh, coarse, target, &cfg, true)
 }
 
 /// The ICP rounds; with `final_loss`, the loss at the final pose is

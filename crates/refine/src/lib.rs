@@ -274,6 +274,8 @@ impl Refiner {
 
     /// Refines `coarse` (object to camera, uniform scale) of `mesh`
     /// (NOCS frame) against `target`, with the features of `L_g` when given.
+    /// With [`RefineTarget::upright_axis`] the rotation steps only about
+    /// that axis (Adam on the one angle), so an upright pose stays upright.
     ///
     /// # Errors
     /// [`RefineError::NoTarget`] when the target has no points near the
@@ -343,7 +345,9 @@ impl Refiner {
                     0.0
                 },
             };
-            adam.step(&mut params, &grad, &lr);
+            // With an upright axis, only the turn about it: the left
+            // increment `exp(δ)` then keeps `R y` on the axis.
+            adam.step(&mut params, &grad, &lr, target.upright_axis.as_ref());
             taken = step + 1;
             if step >= cfg.patience {
                 let before = losses[step - cfg.patience];

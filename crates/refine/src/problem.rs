@@ -1,7 +1,7 @@
 //! The refinement problem: fixed data, parameters, the total loss and its
 //! gradient by the chain rule (see the crate docs for the model).
 
-use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Point3, Rotation3, Unit, Vector3};
 use universal6d_core::{Intrinsics, Mask, Mesh, RgbdFrame, Sim3};
 use universal6d_features3d::{PointFeatures, PointIndex};
 use universal6d_render::lod::simplified_triangles;
@@ -94,6 +94,15 @@ pub struct RefineTarget {
     /// shape, and fit the rigid pose only. `false` from
     /// [`RefineTarget::from_frame`].
     pub known_scale: bool,
+    /// `Some(axis)` (camera frame, unit): the object stands upright on a
+    /// plane with this normal, and the coarse pose's up (`y`) axis lies on
+    /// it; refiners turn the pose only about this axis, so it stays
+    /// upright (its azimuth, position, scale and shape are still
+    /// refined). The pipeline sets it when the coarse stage's winner was
+    /// fitted about the supporting plane's normal
+    /// (`RefinementSetup::keep_upright`). `None` from
+    /// [`RefineTarget::from_frame`]: free rotation.
+    pub upright_axis: Option<Unit<Vector3<f64>>>,
 }
 
 impl RefineTarget {
@@ -142,6 +151,7 @@ impl RefineTarget {
             ignore: Vec::new(),
             beyond_frame,
             known_scale: false,
+            upright_axis: None,
         })
     }
 

@@ -228,6 +228,7 @@ fn total_gradient_matches_finite_differences_for_every_parameter() {
         ignore: Vec::new(),
         beyond_frame: Vec::new(),
         known_scale: false,
+        upright_axis: None,
     };
     let cfg = {
         let mut c = RefineConfig::default();

@@ -133,6 +133,7 @@ fn ignore_hidden_leaves_out_occluded_pixels_and_those_beyond_the_frame() {
         ignore: Vec::new(),
         beyond_frame: vec![false, false, false, true, false],
         known_scale: false,
+        upright_axis: None,
     };
     let rendered = DepthImage::from_fn(5, 1, |u, _| if u < 4 { 0.6 } else { 0.0 });
     target.ignore_hidden(&rendered, 0.02).unwrap();
