@@ -67,7 +67,11 @@ pub struct RefinementSetup {
     /// about the plane's normal (`RefineTarget::upright_axis`). The coarse
     /// stage chose that fit over the free one by its score; without this,
     /// the silhouette and Chamfer terms tilt it again where the reference's
-    /// shape differs or the mask is cut. Not in the paper.
+    /// shape differs or the mask is cut. Not in the paper. On seeds 0-99
+    /// with the camera rolled, at half resolution and under 35 % occlusion
+    /// (pooled), 5°5cm 55.2 → 60.7 and 10°5cm 75.5 → 76.2; as shot 5°5cm
+    /// 60.7 → 65.0 and 10°5cm 82.2 → 81.6, where tilted objects that won
+    /// upright keep their tilt error (README, robustness).
     pub keep_upright: bool,
 }
 
