@@ -77,11 +77,12 @@ fn explain(
             .0
         };
         println!(
-            "{id} {} (handle visible {}): upright roll {:?}, plane {}, warnings {:?}",
+            "{id} {} (handle visible {}): upright roll {:?}, plane {}, winner upright on it {}, warnings {:?}",
             gt.category,
             gt.handle_visible,
             e.upright_roll_deg.map(|r| r.round()),
             e.support_plane,
+            e.upright_axis.is_some(),
             e.warnings
         );
         println!(

@@ -29,6 +29,7 @@ pub fn estimate_record(id: &str, category: &str, e: &PoseEstimate) -> EstimateRe
         },
         warnings: e.warnings.iter().map(ToString::to_string).collect(),
         upright_roll_deg: e.upright_roll_deg,
+        upright_axis: e.upright_axis.map(Into::into),
         cold_start_ms: None,
         reference: None,
         mesh_pose: None,

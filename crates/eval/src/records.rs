@@ -138,6 +138,11 @@ pub struct EstimateRecord {
     /// matching; absent when it was used as shot.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub upright_roll_deg: Option<f64>,
+    /// The supporting plane's normal (camera frame, unit) when the estimate
+    /// stands upright on it: the coarse winner was fitted turning only
+    /// about it, and the refinement kept it so; absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upright_axis: Option<[f64; 3]>,
     /// Cold-start costs (`estimate` only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cold_start_ms: Option<ColdStartRecord>,
@@ -323,13 +328,19 @@ mod tests {
             timings_ms: TimingsRecord::default(),
             warnings: vec![],
             upright_roll_deg: Some(12.5),
+            upright_axis: Some([0.0, -0.6, -0.8]),
             cold_start_ms: None,
             reference: None,
             mesh_pose: None,
         };
         let text = serde_json::to_string(&e).unwrap();
+        assert!(text.contains(r#""upright_axis":[0.0,-0.6,-0.8]"#), "{text}");
         let r: ObjectRecord = serde_json::from_str(&text).unwrap();
         assert_eq!(r, ObjectRecord::Estimate(Box::new(e)));
+        // Files written before the field existed still read.
+        let old = text.replace(r#","upright_axis":[0.0,-0.6,-0.8]"#, "");
+        let r: ObjectRecord = serde_json::from_str(&old).unwrap();
+        assert!(matches!(r, ObjectRecord::Estimate(x) if x.upright_axis.is_none()));
     }
 
     #[test]
