@@ -684,7 +684,7 @@ fn expansions(
 }
 
 /// Bottles, bowls and cans: shapes a spin about `y` cannot tell apart.
-fn rotationally_symmetric(c: &Category) -> bool {
+pub(crate) fn rotationally_symmetric(c: &Category) -> bool {
     matches!(c, Category::Bottle | Category::Bowl | Category::Can)
 }
 

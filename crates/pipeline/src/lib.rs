@@ -116,7 +116,7 @@ pub use estimator::{
     reference_warnings, upright_roll,
 };
 pub use refinement::{AlignSource, RefinementDiagnostics, RefinementSetup};
-pub use tracker::{TrackState, TrackStatus, TrackTimings, Tracker, TrackerConfig};
+pub use tracker::{SECOND_LOOK_DEG, TrackState, TrackStatus, TrackTimings, Tracker, TrackerConfig};
 pub use universal6d_refine::{
     LossWeights, PoseRefiner, RefineConfig, Refiner, SILHOUETTE_TRIANGLES, ScaledIcp,
 };

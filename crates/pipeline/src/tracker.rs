@@ -6,7 +6,9 @@
 //! object is still found. The shape and
 //! scale of the first frames are kept. A check of the fitted pose against
 //! the depth (a rendered surface in front of the observed one contradicts
-//! it; one behind it is occluded) decides when to start again from scratch.
+//! it; one behind it is occluded) decides when to start again from scratch,
+//! and a second full estimate a few frames after the first, from another
+//! side, replaces a first estimate that came out flipped.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -105,7 +107,29 @@ pub struct TrackerConfig {
     pub ego_motion: bool,
     /// Depth points of the whole frame the camera's motion is fitted to.
     pub ego_points: usize,
+    /// A second full estimate this many frames after the first one (or
+    /// after [`Tracker::start`]), when the camera has moved on and sees the
+    /// object from another side; 0: none. A first estimate that came out
+    /// flipped (a camera's lens taken for its back) would otherwise be
+    /// tracked, steadily wrong, for the whole sequence. The second estimate
+    /// replaces the track only when the two differ by a flip (more than
+    /// [`SECOND_LOOK_DEG`]; for bottles, bowls and cans, their up axes)
+    /// and it agrees better with the depth; a track it confirms stays as it
+    /// is, so that a good pose is not swapped for another one a little off.
+    /// It costs one full estimate per track. Not in the paper. On the 14
+    /// development sequences (seeds 1000-1013, 52 tracks), 10 against 0:
+    /// frames flipped 4.5 → 0.9 %, 10°5cm 81.4 → 84.0 (cameras 87.5 →
+    /// 92.5, mugs 75.8 → 86.2, no category lower), no drift on 46 tracks
+    /// instead of 45. Taking the second estimate wherever it agreed better,
+    /// however near, gained 10°5cm too (86.4) but swapped right poses for
+    /// others a little off: no drift on 43 tracks, bowls 5°2cm 75.9 → 68.2.
+    pub second_look: usize,
 }
+
+/// [`TrackerConfig::second_look`]: a second estimate farther than this
+/// (degrees) from the track is another pose, not the same one with noise —
+/// the flip of the benchmarks (rotation error above 45°).
+pub const SECOND_LOOK_DEG: f64 = 45.0;
 
 impl Default for TrackerConfig {
     fn default() -> Self {
@@ -126,6 +150,7 @@ impl Default for TrackerConfig {
             constant_velocity: false,
             ego_motion: true,
             ego_points: 3000,
+            second_look: 10,
         }
     }
 }
@@ -194,7 +219,8 @@ pub enum TrackStatus {
     Initialised,
     /// Fitted from the previous pose, no forward pass.
     Tracked,
-    /// Lost, then estimated from scratch.
+    /// Estimated from scratch: lost, or the second look found the track
+    /// flipped ([`TrackerConfig::second_look`]).
     Reinitialised,
     /// Mostly hidden (occluded or out of view): the previous pose is kept.
     Hidden,
@@ -435,6 +461,8 @@ pub struct Tracker {
     reinitialisations: usize,
     /// The camera's motion between frames ([`TrackerConfig::ego_motion`]).
     ego: CameraMotion,
+    /// The frame of the second look at a first estimate.
+    look_at: Option<usize>,
 }
 
 /// Rendered pixels of the object that agree with the observed depth, that
@@ -493,6 +521,7 @@ impl Tracker {
             frames: 0,
             reinitialisations: 0,
             ego: CameraMotion::new(TrackerConfig::default().ego_points),
+            look_at: None,
         }
     }
 
@@ -514,7 +543,9 @@ impl Tracker {
 
     /// Starts from a known pose and size (another estimator's, or ground
     /// truth) instead of a full estimate: the next frame is tracked from it.
-    /// `mask` is the object's mask in the frame of that pose.
+    /// `mask` is the object's mask in the frame of that pose. The second
+    /// look ([`TrackerConfig::second_look`]) checks that pose as it checks a
+    /// first estimate; set it to 0 to trust the pose as given.
     pub fn start(&mut self, pose: Sim3, extents: Vector3<f64>, mask: Mask) {
         self.shape = Some(Shape {
             mesh: self.reference.mesh.clone(),
@@ -531,6 +562,8 @@ impl Tracker {
         self.last = Some((pose, mask));
         self.velocity = Sim3::identity();
         self.frames = 1;
+        // Its frame was frame 0: the second look is `second_look` after it.
+        self.look_at = self.second_look_at().map(|f| f - 1);
         // The frame of that pose was not seen here: the next frame's
         // motion is not measured against an older one.
         self.ego.reset();
@@ -542,6 +575,7 @@ impl Tracker {
         self.cloud = Cloud::default();
         self.last = None;
         self.frames = 0;
+        self.look_at = None;
         self.ego.reset();
     }
 
@@ -696,6 +730,7 @@ impl Tracker {
     /// The first frame(s): a full estimate, whatever it scores.
     fn initialise(&mut self, frame: &RgbdFrame, mask: &Mask) -> Result<TrackState, PipelineError> {
         let e = self.full_estimate(frame, mask)?;
+        self.look_at = self.second_look_at();
         self.commit(frame, mask, e, TrackStatus::Initialised)
     }
 
@@ -755,6 +790,29 @@ impl Tracker {
             warnings: Vec::new(),
         };
         let lost = agree < cfg.min_agreement || mask_iou < cfg.min_mask_iou;
+        let mut look_ms = 0.0;
+        if self.look_at.is_some_and(|f| self.frames >= f)
+            && fitted.is_some()
+            && !lost
+            && visible >= cfg.min_visible
+        {
+            self.look_at = None;
+            let again = match mask {
+                Some(m) => m.clone(),
+                None => self.near_depth(frame, &region, &shape, &pose)?,
+            };
+            // Whatever stops the second estimate, the track goes on.
+            if again.count() >= crate::SMALL_MASK_PX
+                && let Ok(e) = self.full_estimate(frame, &again)
+            {
+                look_ms = e.estimate_ms;
+                let apart = self.apart(&pose, &e.pose);
+                if apart > SECOND_LOOK_DEG && e.agreement > agree && e.visible >= cfg.min_visible {
+                    self.reinitialisations += 1;
+                    return self.commit(frame, &again, e, TrackStatus::Reinitialised);
+                }
+            }
+        }
         if let Some(f) = fitted
             .as_ref()
             .filter(|_| !lost && visible >= cfg.min_visible)
@@ -768,7 +826,9 @@ impl Tracker {
             }
             self.last = Some((pose, seen.clone()));
             self.retry_in = 0;
-            return Ok(state(TrackStatus::Tracked, pose, agree, visible, seen));
+            let mut s = state(TrackStatus::Tracked, pose, agree, visible, seen);
+            s.timings.estimate_ms = look_ms;
+            return Ok(s);
         }
         // Coast on the prediction (it stands until the object is seen):
         // when nothing contradicts it (what is seen there is in front of
@@ -953,6 +1013,25 @@ impl Tracker {
             return Ok(None);
         }
         Ok(Some(Fitted::new(pose, target.points)))
+    }
+
+    /// The frame of the second look after a full estimate of this frame
+    /// ([`TrackerConfig::second_look`]).
+    fn second_look_at(&self) -> Option<usize> {
+        let k = self.config.second_look;
+        (k > 0).then_some(self.frames + k)
+    }
+
+    /// How far apart two poses of the object are, degrees: their whole
+    /// rotation, or for a shape a spin about its `y` axis does not change
+    /// (bottle, bowl, can), the angle between their `y` axes.
+    fn apart(&self, a: &Sim3, b: &Sim3) -> f64 {
+        if crate::estimator::rotationally_symmetric(&self.reference.category) {
+            let (ya, yb) = (a.rotation * Vector3::y(), b.rotation * Vector3::y());
+            ya.angle(&yb).to_degrees()
+        } else {
+            a.rotation_angle_rad(b).to_degrees()
+        }
     }
 
     /// Depth points farther than this from the object's surface at `pose`

@@ -53,7 +53,13 @@ fn tracked_frames_follow_the_object_without_a_forward_or_a_mask() {
         .objects
         .iter()
         .map(|o| {
-            let mut t = Tracker::new(est.clone(), own_reference(&est, o));
+            // No second look: its full estimate is a forward on purpose
+            // (tested below).
+            let mut cfg = TrackerConfig::default();
+            cfg.second_look = 0;
+            let mut t = Tracker::new(est.clone(), own_reference(&est, o))
+                .with_config(cfg)
+                .unwrap();
             t.start(o.pose, o.extents, o.true_mask.clone());
             (o.id.clone(), o.category.clone(), t)
         })
@@ -275,4 +281,85 @@ fn a_bad_setting_is_refused_by_name() {
     let mut fine = TrackerConfig::default();
     fine.max_points = 50;
     assert!(Tracker::new(est, reference).with_config(fine).is_ok());
+}
+
+/// A track started flipped (the pose turned 180 degrees about the
+/// object's up axis: a camera's lens taken for its back) is put right by
+/// the second look; one started right is confirmed and left as it was.
+#[test]
+fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
+    let counting = Arc::new(Counting::default());
+    let est = Arc::new(Estimator::new(counting.clone()));
+    let seq = sequence(6, 11);
+    let f0 = seq.frame(0).unwrap();
+    // The first asymmetric object (a camera, 6559 pixels).
+    let o = f0
+        .objects
+        .iter()
+        .find(|o| matches!(o.category, Category::Camera | Category::Laptop))
+        .unwrap();
+    assert_eq!(o.category, Category::Camera);
+    let reference = Arc::new(own_reference(&est, o));
+    let turned = Sim3 {
+        rotation: o.pose.rotation
+            * nalgebra::Rotation3::from_axis_angle(
+                &nalgebra::Vector3::y_axis(),
+                std::f64::consts::PI,
+            ),
+        ..o.pose
+    };
+    // (status, rotation error in degrees, whether a forward ran) per frame.
+    let run = |start: Sim3, second_look: usize| {
+        let mut cfg = TrackerConfig::default();
+        cfg.second_look = second_look;
+        let mut t = Tracker::new(est.clone(), reference.clone())
+            .with_config(cfg)
+            .unwrap();
+        t.start(start, o.extents, o.true_mask.clone());
+        let mut out = Vec::new();
+        for i in 1..seq.len() {
+            let f = seq.frame(i).unwrap();
+            let before = counting.seen();
+            let s = t.track(&f.frame, None).unwrap();
+            let gt = f.objects.iter().find(|g| g.id == o.id).unwrap();
+            let (rot, _) = errors(&o.category, &gt.pose, &s.pose);
+            out.push((s.status, rot, counting.seen() > before));
+        }
+        out
+    };
+    use TrackStatus::{Reinitialised, Tracked};
+    // Flipped, the depth does not lose it (179.9 and 179.7 degrees off on
+    // frames 1 and 2); the second estimate, on frame 3, is 1.3 degrees off.
+    let flipped = run(turned, 3);
+    for (i, (status, rot, forward)) in flipped.iter().enumerate() {
+        let frame = i + 1;
+        if frame < 3 {
+            assert!(
+                *status == Tracked && *rot > 170.0 && !forward,
+                "frame {frame}: {flipped:?}"
+            );
+        } else {
+            assert_eq!(*status, if frame == 3 { Reinitialised } else { Tracked });
+            assert!(
+                *rot < 5.0 && *forward == (frame == 3),
+                "frame {frame}: {flipped:?}"
+            );
+        }
+    }
+    // Without it, the flip stays (178.9 degrees on frame 5), without a forward.
+    let kept = run(turned, 0);
+    assert!(
+        kept.iter()
+            .all(|(s, r, f)| *s == Tracked && *r > 170.0 && !f),
+        "{kept:?}"
+    );
+    // Started right, the second estimate runs on frame 3 and confirms the
+    // track, which goes on unchanged (0.24 to 0.43 degrees off).
+    let right = run(o.pose, 3);
+    for (i, (status, rot, forward)) in right.iter().enumerate() {
+        assert!(
+            *status == Tracked && *rot < 1.0 && *forward == (i + 1 == 3),
+            "{right:?}"
+        );
+    }
 }
