@@ -173,6 +173,12 @@ pub struct TrackerArgs {
     /// when left out.
     #[arg(long)]
     pub track_points: Option<usize>,
+    /// Frames after the first estimate at which a second full estimate
+    /// checks it (it replaces the track only when the two differ by a flip
+    /// and it agrees better with the depth); 0: no second look (an
+    /// ablation). The library's default, 10, when left out.
+    #[arg(long)]
+    pub second_look: Option<usize>,
 }
 
 /// Generated sequences: seeds and length.

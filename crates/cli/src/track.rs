@@ -52,6 +52,9 @@ fn tracker_config(t: &TrackerArgs) -> TrackerConfig {
     if let Some(n) = t.track_points {
         c.max_points = n;
     }
+    if let Some(k) = t.second_look {
+        c.second_look = k;
+    }
     c
 }
 
