@@ -562,8 +562,8 @@ impl Tracker {
         self.last = Some((pose, mask));
         self.velocity = Sim3::identity();
         self.frames = 1;
-        // Its frame was frame 0: the second look is `second_look` after it.
-        self.look_at = self.second_look_at().map(|f| f - 1);
+        // Its frame was frame 0.
+        self.look_at = self.second_look_after(0);
         // The frame of that pose was not seen here: the next frame's
         // motion is not measured against an older one.
         self.ego.reset();
@@ -730,7 +730,7 @@ impl Tracker {
     /// The first frame(s): a full estimate, whatever it scores.
     fn initialise(&mut self, frame: &RgbdFrame, mask: &Mask) -> Result<TrackState, PipelineError> {
         let e = self.full_estimate(frame, mask)?;
-        self.look_at = self.second_look_at();
+        self.look_at = self.second_look_after(self.frames);
         self.commit(frame, mask, e, TrackStatus::Initialised)
     }
 
@@ -797,10 +797,7 @@ impl Tracker {
             && visible >= cfg.min_visible
         {
             self.look_at = None;
-            let again = match mask {
-                Some(m) => m.clone(),
-                None => self.near_depth(frame, &region, &shape, &pose)?,
-            };
+            let again = self.estimate_mask(frame, mask, &region, &shape, &pose)?;
             // Whatever stops the second estimate, the track goes on.
             if again.count() >= crate::SMALL_MASK_PX
                 && let Ok(e) = self.full_estimate(frame, &again)
@@ -859,10 +856,7 @@ impl Tracker {
         // Lost: from scratch, on the given mask or the searched region's
         // pixels near the object's depth. Adopted only when it agrees with
         // the depth; else the prediction stands and the next attempt waits.
-        let restart = match mask {
-            Some(m) => m.clone(),
-            None => self.near_depth(frame, &region, &shape, &predicted)?,
-        };
+        let restart = self.estimate_mask(frame, mask, &region, &shape, &predicted)?;
         let lost_state = |this: &mut Self| {
             this.retry_in = RETRY_FRAMES;
             this.last = Some((predicted, silhouette.clone()));
@@ -1015,11 +1009,27 @@ impl Tracker {
         Ok(Some(Fitted::new(pose, target.points)))
     }
 
-    /// The frame of the second look after a full estimate of this frame
+    /// The frame of the second look at a pose of frame `frame`
     /// ([`TrackerConfig::second_look`]).
-    fn second_look_at(&self) -> Option<usize> {
+    fn second_look_after(&self, frame: usize) -> Option<usize> {
         let k = self.config.second_look;
-        (k > 0).then_some(self.frames + k)
+        (k > 0).then_some(frame + k)
+    }
+
+    /// The mask a full estimate of this frame runs on: the given one, or
+    /// the searched region's pixels near the object's depth at `pose`.
+    fn estimate_mask(
+        &self,
+        frame: &RgbdFrame,
+        mask: Option<&Mask>,
+        region: &Mask,
+        shape: &Shape,
+        pose: &Sim3,
+    ) -> Result<Mask, PipelineError> {
+        match mask {
+            Some(m) => Ok(m.clone()),
+            None => self.near_depth(frame, region, shape, pose),
+        }
     }
 
     /// How far apart two poses of the object are, degrees: their whole
