@@ -10,7 +10,7 @@
 
 use universal6d_core::{DepthImage, Intrinsics, Mask, RgbdFrame, Sim3};
 use universal6d_refine::{
-    RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane_within, target_normals,
+    PlaneStep, RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane_within, target_normals,
 };
 
 use crate::tracker::{finite, plausible};
@@ -276,7 +276,7 @@ fn stage(
         normals,
         rounds,
         reach_m,
-        EGO_DAMPING,
+        PlaneStep::damped(EGO_DAMPING),
     ) {
         Ok((m, _)) if finite(&m) => Some(m),
         _ => None,

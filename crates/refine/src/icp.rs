@@ -564,11 +564,15 @@ pub enum Visibility<'m> {
 /// over them (`n` the sample's normal, `w` its weight: 1, or the mesh's
 /// in [`Visibility::MeshAndFacing`]; rotation about the pairs' centroid,
 /// linearised; at most about 3 degrees and 3 % of the size per round),
-/// keeping the scale. The step is damped by [`ICP_DAMPING`]: directions
-/// the surface barely constrains (a laptop's slide along its hinge, which
-/// only the base's and the lid's side edges fix) stay near the start,
-/// where the caller's prediction put them, rather than wander with the
-/// noise. `iterations` rounds, stopping when the step is below
+/// keeping the scale. The step is damped by [`ICP_DAMPING`]; against a
+/// point cloud ([`Visibility::Facing`]: the surface seen so far), the
+/// shifts the surface barely constrains (a laptop's slide along its hinge,
+/// which only the base's and the lid's side edges fix) are also held
+/// ([`PlaneStep::default`], [`ICP_HOLD`]): they stay where the caller's
+/// prediction put them, rather than wander with the noise from frame to
+/// frame. Against a mesh (alone or beside a cloud) nothing is held: its
+/// edges are the reference's, not noise, and fix those shifts.
+/// `iterations` rounds, stopping when the step is below
 /// 1e-6 of the object's size. Returns the pose and the mean point-to-plane
 /// distance of the kept pairs before each round.
 ///
@@ -596,9 +600,71 @@ pub fn icp_point_to_plane(
         &normals,
         iterations,
         f64::INFINITY,
-        ICP_DAMPING,
+        match visibility {
+            Visibility::Facing => PlaneStep::default(),
+            Visibility::Mesh(_) | Visibility::MeshAndFacing { .. } => {
+                PlaneStep::damped(ICP_DAMPING)
+            }
+        },
     )
 }
+
+/// How each round of [`icp_point_to_plane_within`] steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct PlaneStep {
+    /// Levenberg-Marquardt damping (see [`ICP_DAMPING`]); 1e-6 only guards
+    /// the directions the surface leaves free.
+    pub damping: f64,
+    /// Shifts whose curvature is below this share of the largest shift's
+    /// take no step at all: they stay where the start put them (see
+    /// [`ICP_HOLD`]). The shifts are the eigenvectors of the normal
+    /// equations' shift block; the turn is never held (turning a bowl's
+    /// or a can's shape about its axis changes nothing the metric sees,
+    /// and a weakly fixed tilt is better fitted than kept). 0: none held.
+    pub hold_below: f64,
+}
+
+impl PlaneStep {
+    /// Damped by `damping`, nothing held: a fit whose start is not a
+    /// prediction worth keeping in any direction.
+    pub fn damped(damping: f64) -> Self {
+        Self {
+            damping,
+            hold_below: 0.0,
+        }
+    }
+}
+
+impl Default for PlaneStep {
+    /// The tracker's: [`ICP_DAMPING`] and [`ICP_HOLD`].
+    fn default() -> Self {
+        Self {
+            damping: ICP_DAMPING,
+            hold_below: ICP_HOLD,
+        }
+    }
+}
+
+/// [`PlaneStep::hold_below`] of [`icp_point_to_plane`]. Damping alone only
+/// slows a barely constrained direction within one frame: over a fit's 10
+/// rounds it still goes most of the way to wherever the noise puts it, and
+/// over a sequence the tracked pose random-walks along it (a laptop
+/// opened nearly flat wandered 2 cm along its hinge in 100 frames, ±0.5
+/// cm from frame to frame), because each frame's points join the seen
+/// surface at the pose they were fitted at. Held, such a direction
+/// follows the caller's prediction (the camera's own motion, fitted to
+/// the whole scene) instead. Chosen on the tracker's 14 development
+/// sequences (seeds 1000-1013, 52 tracks) against none: 10°2cm 74.3 →
+/// 79.6, 10°5cm 84.0 → 86.0, 5°2cm 60.6 → 65.7, mean translation error
+/// 1.43 → 1.15 cm (laptops 4.24 → 2.46 cm), no drift on 46 tracks either
+/// way; IoU50 93.4 → 92.8 and flipped frames 0.9 → 3.8 % (one laptop,
+/// lost and estimated again 5 times, ended on a flipped estimate). 0.05
+/// held the mugs' slides too (2 of them drifted); holding the turns as
+/// well (the 6 x 6 system's weak directions, turns in metres at the
+/// object's size) kept the bowls' and cameras' tilt errors (10°2cm 88.0
+/// → 77.8 and 92.0 → 85.8).
+pub const ICP_HOLD: f64 = 0.01;
 
 /// The damping of [`icp_point_to_plane`]: this share of the mean
 /// curvature of the step's normal equations is added to their diagonal
@@ -630,8 +696,7 @@ pub fn target_normals(target: &RefineTarget) -> Vec<nalgebra::Vector3<f64>> {
 /// (camera units) never counts, whatever the median: for a start known to
 /// be close (the camera's motion from the last one), so that a surface that
 /// moved on its own (an occluder passing) does not pull the fit; and with
-/// the damping given (see [`ICP_DAMPING`]; 1e-6 only guards the
-/// directions the surface leaves free).
+/// the step given ([`PlaneStep`]).
 ///
 /// # Errors
 /// As [`icp_point_to_plane`]; [`RefineError::NoTarget`] when the normals
@@ -645,7 +710,7 @@ pub fn icp_point_to_plane_within(
     target_normals: &[nalgebra::Vector3<f64>],
     iterations: usize,
     reach_m: f64,
-    damping: f64,
+    step: PlaneStep,
 ) -> Result<(Sim3, Vec<f64>), RefineError> {
     use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
     use universal6d_render::CpuRasterizer;
@@ -797,10 +862,16 @@ pub fn icp_point_to_plane_within(
             (a[(0, 0)] + a[(1, 1)] + a[(2, 2)]) / 3.0,
             (a[(3, 3)] + a[(4, 4)] + a[(5, 5)]) / 3.0,
         );
+        let undamped = a;
         for i in 0..6 {
-            a[(i, i)] += damping * if i < 3 { turn } else { shift } + 1e-12;
+            a[(i, i)] += step.damping * if i < 3 { turn } else { shift } + 1e-12;
         }
-        let Some(x) = a.cholesky().map(|ch| -ch.solve(&b)) else {
+        let x = if step.hold_below > 0.0 {
+            held_step(&undamped, &a, &b, step.hold_below)
+        } else {
+            a.cholesky().map(|ch| -ch.solve(&b))
+        };
+        let Some(x) = x else {
             break;
         };
         if !x.iter().all(|v| v.is_finite()) {
@@ -830,6 +901,38 @@ pub fn icp_point_to_plane_within(
     Ok((pose, losses))
 }
 
+/// The damped Gauss-Newton step `-a⁻¹ b` with no shift along the
+/// directions whose curvature in `undamped`'s shift block is below
+/// `hold_below` of its largest ([`PlaneStep::hold_below`]); the turn stays
+/// free. `None` when the system is singular.
+fn held_step(
+    undamped: &nalgebra::Matrix6<f64>,
+    a: &nalgebra::Matrix6<f64>,
+    b: &nalgebra::Vector6<f64>,
+    hold_below: f64,
+) -> Option<nalgebra::Vector6<f64>> {
+    use nalgebra::{DMatrix, DVector, Matrix3, Vector6};
+    let shift: Matrix3<f64> = undamped.fixed_view::<3, 3>(3, 3).into_owned();
+    let eig = shift.symmetric_eigen();
+    let largest = eig.eigenvalues.max();
+    let kept: Vec<usize> = (0..3)
+        .filter(|&i| eig.eigenvalues[i] >= hold_below * largest)
+        .collect();
+    // The step lies in the turns and the kept shifts.
+    let basis = DMatrix::from_fn(6, 3 + kept.len(), |r, c| match (r, c) {
+        (r, c) if c < 3 => f64::from(u8::from(r == c)),
+        (r, _) if r < 3 => 0.0,
+        (r, c) => eig.eigenvectors[(r - 3, kept[c - 3])],
+    });
+    let a = DMatrix::from_column_slice(6, 6, a.as_slice());
+    let b = DVector::from_column_slice(b.as_slice());
+    let reduced = basis.transpose() * &a * &basis;
+    let z = reduced
+        .cholesky()
+        .map(|ch| -ch.solve(&(basis.transpose() * b)))?;
+    Some(Vector6::from_column_slice((&basis * z).as_slice()))
+}
+
 /// Diagonal of the points' bounding box.
 fn samples_diagonal(points: &[Point3<f64>]) -> f64 {
     let mut lo = Point3::from([f64::INFINITY; 3]);
@@ -842,5 +945,54 @@ fn samples_diagonal(points: &[Point3<f64>]) -> f64 {
         0.0
     } else {
         (hi - lo).norm()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::held_step;
+    use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
+    use proptest::prelude::*;
+
+    /// Normal equations whose shift block has curvatures `shift` along the
+    /// axes turned by `turn`, the first two shifts coupled to two turns.
+    fn system(shift: [f64; 3], turn: [f64; 3], coupling: f64) -> Matrix6<f64> {
+        let mut local =
+            Matrix6::from_diagonal(&Vector6::new(2.0, 2.0, 2.0, shift[0], shift[1], shift[2]));
+        for i in 0..2 {
+            local[(i, 3 + i)] = coupling;
+            local[(3 + i, i)] = coupling;
+        }
+        let r = Rotation3::from_euler_angles(turn[0], turn[1], turn[2]);
+        let mut basis = Matrix6::identity();
+        basis.fixed_view_mut::<3, 3>(3, 3).copy_from(r.matrix());
+        basis * local * basis.transpose()
+    }
+
+    proptest! {
+        /// Nothing held, the step is the plain solve; held, it has no
+        /// shift along the held direction (the weakest one, 1e-4 of the
+        /// largest) and solves the system within the rest.
+        #[test]
+        fn a_held_shift_takes_no_step_and_the_rest_solves(
+            turn in prop::array::uniform3(-3.0f64..3.0),
+            coupling in -0.2f64..0.2,
+            b in prop::array::uniform6(-1.0f64..1.0),
+        ) {
+            let a = system([1.0, 0.5, 1e-4], turn, coupling);
+            let b = Vector6::from_column_slice(&b);
+            let free = held_step(&a, &a, &b, 0.0).unwrap();
+            let plain = -a.cholesky().unwrap().solve(&b);
+            prop_assert!((free - plain).norm() < 1e-9 * (1.0 + plain.norm()));
+            let held = held_step(&a, &a, &b, 1e-2).unwrap();
+            let weak = Rotation3::from_euler_angles(turn[0], turn[1], turn[2]) * Vector3::z();
+            let shift = Vector3::new(held[3], held[4], held[5]);
+            prop_assert!(shift.dot(&weak).abs() < 1e-9, "{}", shift.dot(&weak));
+            // The residual a x + b has no part along the free directions.
+            let r = a * held + b;
+            let along = r.fixed_rows::<3>(3).into_owned();
+            prop_assert!(r.fixed_rows::<3>(0).norm() < 1e-9);
+            prop_assert!((along - weak * weak.dot(&along)).norm() < 1e-9);
+        }
     }
 }

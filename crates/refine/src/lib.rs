@@ -40,7 +40,8 @@
 //! [`icp_point_to_plane`] (not in the paper) is the tracker's fit: rigid,
 //! each depth point against the plane of the nearest visible
 //! [`SurfaceSamples`] point facing the same way,
-//! `min Σ ((R q + t − p) · n)²` by damped Gauss-Newton.
+//! `min Σ ((R q + t − p) · n)²` by damped Gauss-Newton, holding the
+//! shifts a seen surface barely constrains ([`PlaneStep`]).
 //!
 //! Both sit behind the [`PoseRefiner`] trait ([`Refiner`] and
 //! [`ScaledIcp`]), so that the pipeline's builder takes either, or a
@@ -54,8 +55,9 @@ mod pose_refiner;
 mod problem;
 
 pub use icp::{
-    ICP_DAMPING, IcpConfig, SurfaceSamples, Visibility, icp_fit, icp_point_to_plane,
-    icp_point_to_plane_within, icp_refine, icp_refine_two_sided, size_matched, target_normals,
+    ICP_DAMPING, ICP_HOLD, IcpConfig, PlaneStep, SurfaceSamples, Visibility, icp_fit,
+    icp_point_to_plane, icp_point_to_plane_within, icp_refine, icp_refine_two_sided, size_matched,
+    target_normals,
 };
 pub use losses::{align_loss, chamfer_loss, mask_loss, pose_losses};
 pub use mesh_reg::Topology;

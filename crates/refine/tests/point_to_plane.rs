@@ -234,7 +234,7 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
         &target_normals(&target),
         10,
         0.02,
-        universal6d_refine::ICP_DAMPING,
+        universal6d_refine::PlaneStep::default(),
     )
     .unwrap();
     // Measured: 0.077 (metres plus radians) against 2e-16.
@@ -242,17 +242,12 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
     assert!(moved(&bounded) < 1e-6, "{}", moved(&bounded));
 }
 
-/// The seen surface with the reference beside it
-/// (`Visibility::MeshAndFacing`): a seen strip of a laptop, the middle of
-/// its plates without their ends, leaves the slide along the hinge free,
-/// so a start 1 cm off along the hinge stays off when fitted to the strip
-/// alone. With the reference's samples beside it, at a third of the
-/// strip's weight, the plates' ends bring it back.
-#[test]
-fn the_reference_beside_a_seen_strip_fixes_the_slide_along_it() {
+/// A laptop 0.8 m ahead and the middle of its plates as the camera sees
+/// them, without their ends (the hinge runs along the object's `z` axis):
+/// a seen strip, in the object frame.
+fn seen_strip() -> (Mesh, Sim3, SurfaceSamples) {
     let (mesh, gt) = laptop_at(0.8, 0.4);
     let (_, seen) = seen_from(&mesh, &gt);
-    // The hinge runs along the object's z axis.
     let reach = mesh.extents().z / 4.0;
     let strip: Vec<usize> = (0..seen.points.len())
         .filter(|&i| seen.points[i].z.abs() < reach)
@@ -262,6 +257,19 @@ fn the_reference_beside_a_seen_strip_fixes_the_slide_along_it() {
         normals: strip.iter().map(|&i| seen.normals[i]).collect(),
         triangles: Vec::new(),
     };
+    (mesh, gt, cloud)
+}
+
+/// The seen surface with the reference beside it
+/// (`Visibility::MeshAndFacing`): a seen strip of a laptop, the middle of
+/// its plates without their ends, leaves the slide along the hinge free,
+/// so a start 1 cm off along the hinge stays off when fitted to the strip
+/// alone. With the reference's samples beside it, at a third of the
+/// strip's weight, the plates' ends bring it back: a fit against a mesh
+/// holds nothing ([`universal6d_refine::ICP_HOLD`]).
+#[test]
+fn the_reference_beside_a_seen_strip_fixes_the_slide_along_it() {
+    let (mesh, gt, cloud) = seen_strip();
     let target = target_of(&mesh, &gt);
     let hinge = gt.rotation * Vector3::z();
     let start = Sim3 {
@@ -280,12 +288,62 @@ fn the_reference_beside_a_seen_strip_fixes_the_slide_along_it() {
         weight: 0.3,
     };
     let (fixed, _) = icp_point_to_plane(&both, mixed, &start, &target, 10).unwrap();
-    // Measured: 8.1 mm alone (the damped rounds barely move it), 0.03 mm
-    // with the reference.
+    // Measured: 10.0 mm alone (the seen strip's slide is held: see the
+    // next test), 0.03 mm with the reference (a mesh's edges are not held).
     assert!(slide(&alone).abs() > 0.005, "alone: {} m", slide(&alone));
     assert!(
         slide(&fixed).abs() < 0.001,
         "with the reference: {} m",
         slide(&fixed)
+    );
+}
+
+/// The fit's hold ([`universal6d_refine::ICP_HOLD`]): a seen strip of a
+/// laptop, the middle of its plates without their ends, barely fixes the
+/// slide along the hinge. From a start 1 cm off along the hinge and 5 mm
+/// off along the base's normal, the held fit takes the normal offset
+/// away and leaves the slide where the start put it (the caller's
+/// prediction); the damped fit alone lets the strip's edges pull the
+/// slide by millimetres.
+#[test]
+fn a_slide_the_surface_leaves_free_stays_where_the_start_put_it() {
+    use universal6d_refine::{PlaneStep, icp_point_to_plane_within, target_normals};
+    let (mesh, gt, cloud) = seen_strip();
+    let target = target_of(&mesh, &gt);
+    let normals = target_normals(&target);
+    let (hinge, up) = (gt.rotation * Vector3::z(), gt.rotation * Vector3::y());
+    let start = Sim3 {
+        translation: gt.translation + hinge * 0.01 + up * 0.005,
+        ..gt
+    };
+    let fit = |step| {
+        icp_point_to_plane_within(
+            &cloud,
+            Visibility::Facing,
+            &start,
+            &target,
+            &normals,
+            10,
+            f64::INFINITY,
+            step,
+        )
+        .unwrap()
+        .0
+    };
+    let off = |p: &Sim3, axis: &Vector3<f64>| (p.translation - gt.translation).dot(axis);
+    let held = fit(PlaneStep::default());
+    let damped = fit(PlaneStep::damped(universal6d_refine::ICP_DAMPING));
+    // Measured: 10.004 mm of slide held, 8.25 mm damped; 0.07 mm left
+    // along the normal by both.
+    assert!(
+        (off(&held, &hinge) - 0.01).abs() < 1e-4,
+        "{}",
+        off(&held, &hinge)
+    );
+    assert!(off(&held, &up).abs() < 5e-4, "{}", off(&held, &up));
+    assert!(
+        (off(&damped, &hinge) - 0.01).abs() > 1e-3,
+        "{}",
+        off(&damped, &hinge)
     );
 }
