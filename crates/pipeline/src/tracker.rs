@@ -124,6 +124,26 @@ pub struct TrackerConfig {
     /// however near, gained 10°5cm too (86.4) but swapped right poses for
     /// others a little off: no drift on 43 tracks, bowls 5°2cm 75.9 → 68.2.
     pub second_look: usize,
+    /// Decide whether the object is lost against the surface seen so far
+    /// (its camera-facing points at the fitted pose against the depth at
+    /// their pixels: the agreeing share among those that agree or are
+    /// contradicted, [`TrackerConfig::min_agreement`] as the bar), rather
+    /// than against the reference rendered at the pose; the reference
+    /// still decides when the seen surface has too few points in view
+    /// (50). A right pose of an object whose shape the category's
+    /// reference does not match (a laptop's lid at another angle) agrees
+    /// less and less with the depth as the camera moves round it (a
+    /// benchmark laptop 7.8° off: 0.68 → 0.60 in 20 frames), until it is
+    /// declared lost and estimated again, often flipped; what was seen of
+    /// it agrees. Not in the paper. On the tracking benchmark's 20
+    /// sequences, against the reference: re-initialisations 25 → 5, no
+    /// drift on 72 of 76 tracks instead of 69, IoU50 91.9 → 94.1, 10°5cm
+    /// 85.2 → 86.1, flipped frames 6.1 → 4.9 %, 10°2cm 80.7 → 80.5; on the
+    /// 14 development sequences, re-initialisations 22 → 10, no drift on
+    /// 48 of 52 instead of 46, 10°5cm 86.0 → 85.8, IoU50 92.8 → 92.4 (a
+    /// bowl that the reference would have found lost ends 44° off rather
+    /// than 21°).
+    pub seen_check: bool,
 }
 
 /// [`TrackerConfig::second_look`]: a second estimate farther than this
@@ -151,6 +171,7 @@ impl Default for TrackerConfig {
             ego_motion: true,
             ego_points: 3000,
             second_look: 10,
+            seen_check: true,
         }
     }
 }
@@ -370,6 +391,9 @@ const CLOUD_MAX: usize = 60_000;
 /// Points of the seen surface from which the fit uses it instead of the
 /// reference.
 const MIN_CLOUD: usize = 200;
+/// Seen-surface points in view (agreeing or contradicted) from which
+/// [`TrackerConfig::seen_check`] judges by them.
+const MIN_SEEN_CHECK: usize = 50;
 /// Depth points overlapping the seen surface from which the fit uses it.
 const MIN_OVERLAP: usize = 50;
 
@@ -789,7 +813,12 @@ impl Tracker {
             timings: TrackTimings::default(),
             warnings: Vec::new(),
         };
-        let lost = agree < cfg.min_agreement || mask_iou < cfg.min_mask_iou;
+        let judged = if cfg.seen_check {
+            self.seen_agreement(frame, &pose).unwrap_or(agree)
+        } else {
+            agree
+        };
+        let lost = judged < cfg.min_agreement || mask_iou < cfg.min_mask_iou;
         let mut look_ms = 0.0;
         if self.look_at.is_some_and(|f| self.frames >= f)
             && fitted.is_some()
@@ -1091,6 +1120,50 @@ impl Tracker {
             let d = f64::from(depth.get(u, v).copied().unwrap_or(0.0));
             region.get(u, v).copied().unwrap_or(false) && d > lo - size && d < hi + size
         }))
+    }
+
+    /// The seen surface's camera-facing points at `pose` against the depth
+    /// at their pixels ([`TrackerConfig::seen_check`]): the share that
+    /// agrees (within the depth tolerance) among those that agree or are
+    /// contradicted (the observed surface behind them); `None` with fewer
+    /// than [`MIN_SEEN_CHECK`] of those.
+    fn seen_agreement(&self, frame: &RgbdFrame, pose: &Sim3) -> Option<f64> {
+        let k = frame.intrinsics();
+        let depth = frame.depth();
+        let tol = self.config.depth_tolerance_m;
+        let (mut agree, mut contra) = (0usize, 0usize);
+        for (p, n) in self
+            .cloud
+            .samples
+            .points
+            .iter()
+            .zip(&self.cloud.samples.normals)
+        {
+            let q = pose.apply(p);
+            let n = pose.rotation * n;
+            if n.dot(&q.coords) >= 0.0 {
+                continue;
+            }
+            let Some((x, y)) = k.project(&q) else {
+                continue;
+            };
+            if x < 0.0 || y < 0.0 {
+                continue;
+            }
+            let Some(o) = depth.get(x as u32, y as u32).copied() else {
+                continue;
+            };
+            if !DepthImage::is_valid_depth(o) {
+                continue;
+            }
+            let d = f64::from(o) - q.z;
+            if d.abs() <= tol {
+                agree += 1;
+            } else if d > tol {
+                contra += 1;
+            }
+        }
+        (agree + contra >= MIN_SEEN_CHECK).then(|| agree as f64 / (agree + contra) as f64)
     }
 
     /// The pose against the depth: agreement, visible share, and the
