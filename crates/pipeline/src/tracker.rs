@@ -499,17 +499,30 @@ fn agreement(rendered: &DepthImage, observed: &[f32], tolerance: f64) -> (usize,
             continue;
         }
         all += 1;
-        if !DepthImage::is_valid_depth(*o) {
-            continue;
-        }
-        let d = f64::from(*o) - f64::from(*r);
-        if d.abs() <= tolerance {
-            agree += 1;
-        } else if d > tolerance {
-            contra += 1;
+        match depth_verdict(*o, f64::from(*r), tolerance) {
+            Some(true) => agree += 1,
+            Some(false) => contra += 1,
+            None => {}
         }
     }
     (agree, contra, all)
+}
+
+/// What the observed depth `observed` says of a surface at depth `z`
+/// (metres): it agrees (`Some(true)`, within `tolerance`), it contradicts
+/// it (`Some(false)`: the observed surface lies behind, so the surface
+/// would be seen), or nothing (`None`: no depth, or a nearer surface that
+/// may hide it).
+fn depth_verdict(observed: f32, z: f64, tolerance: f64) -> Option<bool> {
+    if !DepthImage::is_valid_depth(observed) {
+        return None;
+    }
+    let d = f64::from(observed) - z;
+    if d.abs() <= tolerance {
+        Some(true)
+    } else {
+        (d > tolerance).then_some(false)
+    }
 }
 
 /// The rendered pixels (`rendered`, 0 where empty) that no nearer
@@ -1153,14 +1166,10 @@ impl Tracker {
             let Some(o) = depth.get(x as u32, y as u32).copied() else {
                 continue;
             };
-            if !DepthImage::is_valid_depth(o) {
-                continue;
-            }
-            let d = f64::from(o) - q.z;
-            if d.abs() <= tol {
-                agree += 1;
-            } else if d > tol {
-                contra += 1;
+            match depth_verdict(o, q.z, tol) {
+                Some(true) => agree += 1,
+                Some(false) => contra += 1,
+                None => {}
             }
         }
         (agree + contra >= MIN_SEEN_CHECK).then(|| agree as f64 / (agree + contra) as f64)
@@ -1187,5 +1196,23 @@ impl Tracker {
             share(agree, all, 0.0),
             seen,
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::depth_verdict;
+
+    #[test]
+    fn the_depth_agrees_contradicts_or_says_nothing() {
+        // Within 1.5 cm of the surface either way: it agrees.
+        assert_eq!(depth_verdict(0.510, 0.5, 0.015), Some(true));
+        assert_eq!(depth_verdict(0.490, 0.5, 0.015), Some(true));
+        // The table 10 cm behind: the surface would be seen, it is not there.
+        assert_eq!(depth_verdict(0.6, 0.5, 0.015), Some(false));
+        // Something 10 cm in front may hide it; no depth says nothing.
+        assert_eq!(depth_verdict(0.4, 0.5, 0.015), None);
+        assert_eq!(depth_verdict(0.0, 0.5, 0.015), None);
+        assert_eq!(depth_verdict(f32::NAN, 0.5, 0.015), None);
     }
 }
