@@ -283,22 +283,31 @@ fn a_bad_setting_is_refused_by_name() {
     assert!(Tracker::new(est, reference).with_config(fine).is_ok());
 }
 
+/// An estimator that counts its forwards, sequence 11 of `frames` frames,
+/// and the first of its asymmetric objects (a camera).
+fn first_camera(frames: usize) -> (Arc<Counting>, Arc<Estimator>, Sequence, SceneObject) {
+    let counting = Arc::new(Counting::default());
+    let est = Arc::new(Estimator::new(counting.clone()));
+    let seq = sequence(frames, 11);
+    let o = seq
+        .frame(0)
+        .unwrap()
+        .objects
+        .into_iter()
+        .find(|o| matches!(o.category, Category::Camera | Category::Laptop))
+        .unwrap();
+    assert_eq!(o.category, Category::Camera);
+    (counting, est, seq, o)
+}
+
 /// A track started flipped (the pose turned 180 degrees about the
 /// object's up axis: a camera's lens taken for its back) is put right by
 /// the second look; one started right is confirmed and left as it was.
 #[test]
 fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
-    let counting = Arc::new(Counting::default());
-    let est = Arc::new(Estimator::new(counting.clone()));
-    let seq = sequence(6, 11);
-    let f0 = seq.frame(0).unwrap();
     // The first asymmetric object (a camera, 6559 pixels).
-    let o = f0
-        .objects
-        .iter()
-        .find(|o| matches!(o.category, Category::Camera | Category::Laptop))
-        .unwrap();
-    assert_eq!(o.category, Category::Camera);
+    let (counting, est, seq, o) = first_camera(6);
+    let o = &o;
     let reference = Arc::new(own_reference(&est, o));
     let turned = Sim3 {
         rotation: o.pose.rotation
@@ -362,4 +371,72 @@ fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
             "{right:?}"
         );
     }
+}
+
+#[test]
+fn a_reference_deeper_than_the_object_does_not_lose_a_right_track() {
+    let (counting, est, seq, o) = first_camera(40);
+    // The object's own shape made twice as deep along the object axis
+    // nearest the first view's ray (here y): seen from the start it hides
+    // behind the object's front, and shows beside it, where the depth is the
+    // table's, as the camera moves round. A category's reference is never
+    // the object's exact shape (a laptop's lid opened to another angle).
+    let mut canon = o.mesh.normalized().unwrap().0;
+    let ray = o.pose.rotation.inverse() * o.pose.translation.normalize();
+    let axis = ray.iamax();
+    assert_eq!(axis, 1);
+    for p in &mut canon.positions {
+        p[axis] *= 2.0;
+    }
+    let reference = Arc::new(est.reference(canon, o.category.clone()).unwrap());
+    // (status, rotation error in degrees, translation error in metres, the
+    // reference's depth agreement) per frame, and the forwards.
+    let run = |seen_check: bool| {
+        let mut cfg = TrackerConfig::default();
+        cfg.second_look = 0;
+        cfg.seen_check = seen_check;
+        let mut t = Tracker::new(est.clone(), reference.clone())
+            .with_config(cfg)
+            .unwrap();
+        t.start(o.pose, o.extents, o.true_mask.clone());
+        let before = counting.seen();
+        let mut out = Vec::new();
+        for i in 1..seq.len() {
+            let f = seq.frame(i).unwrap();
+            let s = t.track(&f.frame, None).unwrap();
+            let gt = f.objects.iter().find(|g| g.id == o.id).unwrap();
+            let (rot, tr) = errors(&o.category, &gt.pose, &s.pose);
+            out.push((s.status, rot, tr, s.agreement));
+        }
+        (out, counting.seen() - before)
+    };
+    // Judged against what was seen of it, the track holds on every frame
+    // (5.2 to 6.8 degrees and 11 to 14 mm off), without a forward, while the
+    // reference's agreement falls from 0.77 to 0.54, below the 0.6 that
+    // loses a track.
+    let (seen, forwards) = run(true);
+    assert_eq!(forwards, 0);
+    for (i, (status, rot, tr, _)) in seen.iter().enumerate() {
+        assert!(
+            *status == TrackStatus::Tracked && *rot < 7.5 && *tr < 0.015,
+            "frame {}: {seen:?}",
+            i + 1
+        );
+    }
+    let lowest = seen.iter().map(|s| s.3).fold(f64::INFINITY, f64::min);
+    assert!(lowest < 0.6, "{lowest}");
+    // Judged against the reference, it is taken for lost at frame 34 and
+    // estimated again (with a forward), 21 mm off from then on.
+    let (reference_judged, forwards) = run(false);
+    assert!(forwards > 0);
+    let first = reference_judged
+        .iter()
+        .position(|s| s.0 != TrackStatus::Tracked)
+        .map(|i| i + 1);
+    assert_eq!(first, Some(34), "{reference_judged:?}");
+    assert_eq!(reference_judged[33].0, TrackStatus::Reinitialised);
+    assert!(
+        reference_judged[33..].iter().all(|s| s.2 > 0.018),
+        "{reference_judged:?}"
+    );
 }
