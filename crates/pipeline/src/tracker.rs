@@ -582,7 +582,9 @@ impl Tracker {
     /// truth) instead of a full estimate: the next frame is tracked from it.
     /// `mask` is the object's mask in the frame of that pose. The second
     /// look ([`TrackerConfig::second_look`]) checks that pose as it checks a
-    /// first estimate; set it to 0 to trust the pose as given.
+    /// first estimate; set it to 0 to trust the pose as given. Without that
+    /// frame the surface seen so far starts empty: [`Tracker::start_in`]
+    /// starts it from the frame's depth.
     pub fn start(&mut self, pose: Sim3, extents: Vector3<f64>, mask: Mask) {
         self.shape = Some(Shape {
             mesh: self.reference.mesh.clone(),
@@ -604,6 +606,52 @@ impl Tracker {
         // The frame of that pose was not seen here: the next frame's
         // motion is not measured against an older one.
         self.ego.reset();
+    }
+
+    /// [`Tracker::start`] in `frame`, the frame of that pose: the surface
+    /// seen so far starts from `frame`'s depth points under `mask` (those
+    /// near the object's surface at `pose`), so the next frames are fitted
+    /// to ([`TrackerConfig::seen_surface`]) and judged against
+    /// ([`TrackerConfig::seen_check`]) what was seen, not the reference
+    /// alone, and the camera's motion to the next frame is measured
+    /// ([`TrackerConfig::ego_motion`]). Where the category's reference is
+    /// not the object's shape, [`Tracker::start`] can lose the track on the
+    /// first frame.
+    ///
+    /// # Errors
+    /// [`PipelineError::Core`] when `mask` does not fit `frame`.
+    ///
+    /// # Example
+    /// ```no_run
+    /// # fn demo(
+    /// #     tracker: &mut universal6d_pipeline::Tracker,
+    /// #     first: &universal6d_core::RgbdFrame,
+    /// #     next: &universal6d_core::RgbdFrame,
+    /// #     pose: universal6d_core::Sim3,
+    /// #     mask: universal6d_core::Mask,
+    /// # ) -> Result<(), universal6d_pipeline::PipelineError> {
+    /// // A pose from elsewhere (another estimator, a fiducial) on the first frame.
+    /// let extents = nalgebra::Vector3::new(0.12, 0.09, 0.12);
+    /// tracker.start_in(first, pose, extents, mask)?;
+    /// let state = tracker.track(next, None)?;
+    /// println!("{:?}", state.status);
+    /// # Ok(())
+    /// # }
+    /// ```
+    pub fn start_in(
+        &mut self,
+        frame: &RgbdFrame,
+        pose: Sim3,
+        extents: Vector3<f64>,
+        mask: Mask,
+    ) -> Result<(), PipelineError> {
+        frame.check_mask(&mask)?;
+        self.start(pose, extents, mask.clone());
+        self.seed_cloud(frame, &mask, &pose)?;
+        if self.config.ego_motion {
+            self.ego.update(frame);
+        }
+        Ok(())
     }
 
     /// Forgets the object: the next frame gets a full estimate.

@@ -5,6 +5,7 @@
 
 use std::sync::Arc;
 
+use universal6d_core::Mask;
 use universal6d_pipeline::{
     CameraMotion, Category, DenseDescriptor, Estimator, PipelineError, Sim3, TrackStatus, Tracker,
     TrackerConfig,
@@ -283,9 +284,48 @@ fn a_bad_setting_is_refused_by_name() {
     assert!(Tracker::new(est, reference).with_config(fine).is_ok());
 }
 
+/// The object's own shape as the reference, `factor` times as long along
+/// its `axis` (0, 1, 2: x, y, z).
+fn stretched(
+    est: &Estimator,
+    o: &SceneObject,
+    axis: usize,
+    factor: f32,
+) -> Arc<universal6d_pipeline::ReferenceModel> {
+    let mut canon = o.mesh.normalized().unwrap().0;
+    for p in &mut canon.positions {
+        p[axis] *= factor;
+    }
+    Arc::new(est.reference(canon, o.category.clone()).unwrap())
+}
+
+/// Follows `o` through frames 1.. of `seq`: per frame the status, the
+/// rotation error (degrees), the translation error (metres) and the depth
+/// agreement reported; and the forwards `counting` saw meanwhile.
+fn follow(
+    t: &mut Tracker,
+    seq: &Sequence,
+    o: &SceneObject,
+    counting: &Counting,
+) -> (Vec<(TrackStatus, f64, f64, f64)>, usize) {
+    let before = counting.seen();
+    let mut out = Vec::new();
+    for i in 1..seq.len() {
+        let f = seq.frame(i).unwrap();
+        let s = t.track(&f.frame, None).unwrap();
+        let gt = f.objects.iter().find(|g| g.id == o.id).unwrap();
+        let (rot, tr) = errors(&o.category, &gt.pose, &s.pose);
+        out.push((s.status, rot, tr, s.agreement));
+    }
+    (out, counting.seen() - before)
+}
+
 /// An estimator that counts its forwards, sequence 11 of `frames` frames,
-/// and the first of its asymmetric objects (a camera).
-fn first_camera(frames: usize) -> (Arc<Counting>, Arc<Estimator>, Sequence, SceneObject) {
+/// and its first object of `category`.
+fn first_of(
+    frames: usize,
+    category: Category,
+) -> (Arc<Counting>, Arc<Estimator>, Sequence, SceneObject) {
     let counting = Arc::new(Counting::default());
     let est = Arc::new(Estimator::new(counting.clone()));
     let seq = sequence(frames, 11);
@@ -294,9 +334,8 @@ fn first_camera(frames: usize) -> (Arc<Counting>, Arc<Estimator>, Sequence, Scen
         .unwrap()
         .objects
         .into_iter()
-        .find(|o| matches!(o.category, Category::Camera | Category::Laptop))
+        .find(|o| o.category == category)
         .unwrap();
-    assert_eq!(o.category, Category::Camera);
     (counting, est, seq, o)
 }
 
@@ -305,8 +344,8 @@ fn first_camera(frames: usize) -> (Arc<Counting>, Arc<Estimator>, Sequence, Scen
 /// the second look; one started right is confirmed and left as it was.
 #[test]
 fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
-    // The first asymmetric object (a camera, 6559 pixels).
-    let (counting, est, seq, o) = first_camera(6);
+    // The first camera (6559 pixels).
+    let (counting, est, seq, o) = first_of(6, Category::Camera);
     let o = &o;
     let reference = Arc::new(own_reference(&est, o));
     let turned = Sim3 {
@@ -375,20 +414,15 @@ fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
 
 #[test]
 fn a_reference_deeper_than_the_object_does_not_lose_a_right_track() {
-    let (counting, est, seq, o) = first_camera(40);
+    let (counting, est, seq, o) = first_of(40, Category::Camera);
     // The object's own shape made twice as deep along the object axis
     // nearest the first view's ray (here y): seen from the start it hides
     // behind the object's front, and shows beside it, where the depth is the
     // table's, as the camera moves round. A category's reference is never
     // the object's exact shape (a laptop's lid opened to another angle).
-    let mut canon = o.mesh.normalized().unwrap().0;
     let ray = o.pose.rotation.inverse() * o.pose.translation.normalize();
-    let axis = ray.iamax();
-    assert_eq!(axis, 1);
-    for p in &mut canon.positions {
-        p[axis] *= 2.0;
-    }
-    let reference = Arc::new(est.reference(canon, o.category.clone()).unwrap());
+    assert_eq!(ray.iamax(), 1);
+    let reference = stretched(&est, &o, 1, 2.0);
     // (status, rotation error in degrees, translation error in metres, the
     // reference's depth agreement) per frame, and the forwards.
     let run = |seen_check: bool| {
@@ -399,16 +433,7 @@ fn a_reference_deeper_than_the_object_does_not_lose_a_right_track() {
             .with_config(cfg)
             .unwrap();
         t.start(o.pose, o.extents, o.true_mask.clone());
-        let before = counting.seen();
-        let mut out = Vec::new();
-        for i in 1..seq.len() {
-            let f = seq.frame(i).unwrap();
-            let s = t.track(&f.frame, None).unwrap();
-            let gt = f.objects.iter().find(|g| g.id == o.id).unwrap();
-            let (rot, tr) = errors(&o.category, &gt.pose, &s.pose);
-            out.push((s.status, rot, tr, s.agreement));
-        }
-        (out, counting.seen() - before)
+        follow(&mut t, &seq, &o, &counting)
     };
     // Judged against what was seen of it, the track holds on every frame
     // (5.2 to 6.8 degrees and 11 to 14 mm off), without a forward, while the
@@ -439,4 +464,55 @@ fn a_reference_deeper_than_the_object_does_not_lose_a_right_track() {
         reference_judged[33..].iter().all(|s| s.2 > 0.018),
         "{reference_judged:?}"
     );
+}
+
+#[test]
+fn started_in_its_frame_a_track_is_judged_against_what_was_seen_from_the_first_frame() {
+    let (counting, est, seq, o) = first_of(8, Category::Can);
+    let f0 = seq.frame(0).unwrap();
+    let o = &o;
+    // The can's own shape, 2.2 times as wide along its x axis: rendered at
+    // the right pose it agrees with the depth on 0.56 of its pixels, below
+    // the 0.6 that loses a track.
+    let reference = stretched(&est, o, 0, 2.2);
+    let run = |in_frame: bool| {
+        let mut cfg = TrackerConfig::default();
+        cfg.second_look = 0;
+        let mut t = Tracker::new(est.clone(), reference.clone())
+            .with_config(cfg)
+            .unwrap();
+        if in_frame {
+            t.start_in(&f0.frame, o.pose, o.extents, o.true_mask.clone())
+                .unwrap();
+        } else {
+            t.start(o.pose, o.extents, o.true_mask.clone());
+        }
+        follow(&mut t, &seq, o, &counting)
+    };
+    // Started in its frame, the seen surface holds it on every frame
+    // (within 1 degree and 1.8 mm), without a forward.
+    let (seen, forwards) = run(true);
+    assert_eq!(forwards, 0);
+    assert!(
+        seen.iter()
+            .all(|(s, r, t, _)| *s == TrackStatus::Tracked && *r < 1.5 && *t < 0.003),
+        "{seen:?}"
+    );
+    // Started without it, the first frames have only the reference to go
+    // by: lost on every frame, 12 to 13 mm off, and estimated again (in
+    // vain) with forwards.
+    let (blind, forwards) = run(false);
+    assert!(forwards > 0);
+    assert!(
+        blind
+            .iter()
+            .all(|(s, _, t, _)| *s == TrackStatus::Lost && *t > 0.01),
+        "{blind:?}"
+    );
+    let (w, h) = f0.frame.depth().size();
+    let mut t = Tracker::new(est.clone(), reference.clone());
+    assert!(matches!(
+        t.start_in(&f0.frame, o.pose, o.extents, Mask::filled(w + 1, h, true)),
+        Err(PipelineError::Core(_))
+    ));
 }
