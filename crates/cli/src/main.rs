@@ -200,7 +200,8 @@ struct BenchTrackingArgs {
     #[command(flatten)]
     set: SequenceSet,
     /// The per-frame estimator and the trivial baseline run on every k-th
-    /// frame (each costs a full estimate).
+    /// frame (each costs a full estimate); the table's last row scores the
+    /// tracker on those frames alone.
     #[arg(long, default_value_t = 10)]
     baseline_every: usize,
     /// Masks given to the tracker after the first frame.

@@ -637,6 +637,15 @@ pub fn bench_tracking(b: &BenchTracking, t: &TrackerArgs, m: &MethodArgs) -> Res
             TrackingTable::new(&scratch),
         ),
         ("tracker", TrackingTable::new(&tracked)),
+        (
+            "tracker, on the per-frame estimator's frames",
+            TrackingTable::new(
+                &tracked
+                    .iter()
+                    .map(|t| t.every(b.baseline_every))
+                    .collect::<Vec<_>>(),
+            ),
+        ),
     ];
     println!(
         "tracking benchmark: {} sequences of {} frames from seed {}, features {label}, masks {}, \

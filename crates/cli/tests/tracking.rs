@@ -185,6 +185,10 @@ fn bench_tracking_prints_the_baseline_first_then_the_estimator_and_the_tracker()
         "{s}"
     );
     assert!(rows[3].starts_with("| tracker |"), "{s}");
+    assert!(
+        rows[4].starts_with("| tracker, on the per-frame estimator's frames |"),
+        "{s}"
+    );
     // Every object of the first frame is tracked over its 4 frames, the
     // per-frame rows on frames 0 and 2.
     let cells = |r: &str| -> Vec<String> { r.split('|').map(|c| c.trim().to_string()).collect() };
@@ -194,5 +198,7 @@ fn bench_tracking_prints_the_baseline_first_then_the_estimator_and_the_tracker()
     assert_eq!(scratch[2], tracker[2]);
     assert!(tracker[3].parse::<usize>().unwrap() <= 4 * tracks);
     assert!(scratch[3].parse::<usize>().unwrap() <= 2 * tracks);
+    // The tracker scored on the same frames as the per-frame estimator.
+    assert_eq!(cells(rows[4])[3], scratch[3], "{s}");
     assert!(s.contains("units per object-frame"), "{s}");
 }

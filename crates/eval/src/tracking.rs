@@ -52,6 +52,37 @@ pub struct Drift {
 }
 
 impl Track {
+    /// The same track scored on every `k`-th frame only (0, `k`, 2`k`, …;
+    /// every frame for `k` ≤ 1): the frames a method run every `k` frames
+    /// was scored on, for a comparison on the same frames. Its times and
+    /// re-initialisations are the whole track's.
+    ///
+    /// ```
+    /// use universal6d_core::{Category, Sim3};
+    /// use universal6d_eval::{IouMode, ObjectPose, ObjectResult, Track};
+    ///
+    /// let gt = ObjectPose::new(Category::Can, Sim3::identity(), nalgebra::Vector3::repeat(0.1));
+    /// let exact = ObjectResult::new(&gt, &gt, IouMode::Corrected);
+    /// let mut frames = vec![Some(exact); 7];
+    /// frames[4] = None; // out of view
+    /// let track = Track { id: "c".into(), category: Category::Can, frames, reinitialisations: 1, ms: vec![5.0; 7] };
+    /// let kept: Vec<bool> = track.every(2).frames.iter().map(Option::is_some).collect();
+    /// assert_eq!(kept, [true, false, true, false, false, false, true]);
+    /// assert_eq!(track.every(2).ms.len(), 7);
+    /// ```
+    pub fn every(&self, k: usize) -> Self {
+        let k = k.max(1);
+        Self {
+            frames: self
+                .frames
+                .iter()
+                .enumerate()
+                .map(|(i, f)| f.clone().filter(|_| i % k == 0))
+                .collect(),
+            ..self.clone()
+        }
+    }
+
     /// The drift check; `None` when the track is not longer than 10 frames
     /// or has no result within 5 frames of the 10th or of the last.
     ///
