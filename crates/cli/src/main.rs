@@ -179,6 +179,13 @@ pub struct TrackerArgs {
     /// ablation). The library's default, 10, when left out.
     #[arg(long)]
     pub second_look: Option<usize>,
+    /// Frames after the first estimate at which a third full estimate
+    /// settles the first two's disagreement by a vote (it replaces the
+    /// track when it is a flip of it and agrees with one of the first
+    /// two); 0: none (an ablation). The library's default, 30, when left
+    /// out. Must come after the second look.
+    #[arg(long)]
+    pub third_look: Option<usize>,
 }
 
 /// Generated sequences: seeds and length.

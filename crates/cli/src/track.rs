@@ -55,6 +55,9 @@ fn tracker_config(t: &TrackerArgs) -> TrackerConfig {
     if let Some(k) = t.second_look {
         c.second_look = k;
     }
+    if let Some(k) = t.third_look {
+        c.third_look = k;
+    }
     c
 }
 

@@ -13,7 +13,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point3, Rotation3, Vector3};
 use universal6d_core::{DepthImage, Mask, Mesh, RgbdFrame, Sim3};
 use universal6d_features3d::{PointIndex, estimate_normals};
 use universal6d_refine::{RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane};
@@ -124,6 +124,23 @@ pub struct TrackerConfig {
     /// however near, gained 10°5cm too (86.4) but swapped right poses for
     /// others a little off: no drift on 43 tracks, bowls 5°2cm 75.9 → 68.2.
     pub second_look: usize,
+    /// A third full estimate this many frames after the first one, to
+    /// settle what the first two disagree on by a vote; 0: none. Each
+    /// estimate is kept as its rotation relative to the track at its
+    /// frame, so the three can be compared whatever the camera did
+    /// between them. When the third is more than [`SECOND_LOOK_DEG`] from
+    /// the track and within it of one of the two before, two of three say
+    /// the track is flipped, and the third estimate replaces it. The
+    /// second look's own rule (it must agree better with the depth) misses
+    /// the flips whose depth agrees as well as the right pose's: a
+    /// reference of the category rendered at a camera's flip can agree
+    /// with the depth better than at the right pose, which the depth of
+    /// one frame cannot tell apart. Requires a
+    /// [`TrackerConfig::second_look`], and must come after it. It costs
+    /// one full estimate more per track. Not in the paper; see the
+    /// README for what it changed on the benchmark and the development
+    /// sequences.
+    pub third_look: usize,
     /// Decide whether the object is lost against the surface seen so far
     /// (its camera-facing points at the fitted pose against the depth at
     /// their pixels: the agreeing share among those that agree or are
@@ -171,6 +188,7 @@ impl Default for TrackerConfig {
             ego_motion: true,
             ego_points: 3000,
             second_look: 10,
+            third_look: 30,
             seen_check: true,
         }
     }
@@ -202,6 +220,13 @@ impl TrackerConfig {
                 "check_size",
                 f64::from(self.check_size),
                 "at least 8 pixels",
+            );
+        }
+        if self.third_look > 0 && self.third_look <= self.second_look {
+            return bad(
+                "third_look",
+                self.third_look as f64,
+                "0 (none), or more frames than second_look (the vote needs the second estimate)",
             );
         }
         if !(self.reference_weight.is_finite() && self.reference_weight >= 0.0) {
@@ -240,8 +265,9 @@ pub enum TrackStatus {
     Initialised,
     /// Fitted from the previous pose, no forward pass.
     Tracked,
-    /// Estimated from scratch: lost, or the second look found the track
-    /// flipped ([`TrackerConfig::second_look`]).
+    /// Estimated from scratch: lost, or a later look found the track
+    /// flipped ([`TrackerConfig::second_look`],
+    /// [`TrackerConfig::third_look`]).
     Reinitialised,
     /// Mostly hidden (occluded or out of view): the previous pose is kept.
     Hidden,
@@ -485,8 +511,93 @@ pub struct Tracker {
     reinitialisations: usize,
     /// The camera's motion between frames ([`TrackerConfig::ego_motion`]).
     ego: CameraMotion,
-    /// The frame of the second look at a first estimate.
-    look_at: Option<usize>,
+    /// The later looks at a first estimate.
+    looks: Looks,
+}
+
+/// The later looks at a first estimate ([`TrackerConfig::second_look`],
+/// [`TrackerConfig::third_look`]): the frames they are due at, and the
+/// estimates so far, each as its rotation relative to the track's at its
+/// frame (the track's own first estimate: the identity).
+#[derive(Debug, Clone, Default)]
+struct Looks {
+    second: Option<usize>,
+    third: Option<usize>,
+    votes: Vec<Rotation3<f64>>,
+}
+
+impl Looks {
+    /// Records the estimate of `look`, `vote` (its rotation relative to
+    /// the track), and says whether it replaces the track. The second
+    /// look: when it is more than [`SECOND_LOOK_DEG`] from the track
+    /// (`apart` from the identity) and `agrees_better` (with the depth
+    /// than the track). The third: when it is more than that from the
+    /// track and within it of an earlier estimate (two of three); it is
+    /// the last, so the votes go. On a replacement the votes are
+    /// re-expressed relative to the new track.
+    fn decide(
+        &mut self,
+        look: Look,
+        vote: Rotation3<f64>,
+        agrees_better: bool,
+        apart: impl Fn(&Rotation3<f64>, &Rotation3<f64>) -> f64,
+    ) -> bool {
+        let away = apart(&Rotation3::identity(), &vote) > SECOND_LOOK_DEG;
+        let flipped = away
+            && match look {
+                Look::Second => agrees_better,
+                Look::Third => self
+                    .votes
+                    .iter()
+                    .any(|v| apart(v, &vote) <= SECOND_LOOK_DEG),
+            };
+        self.votes.push(vote);
+        if flipped {
+            let to_new = vote.inverse();
+            for v in &mut self.votes {
+                *v = to_new * *v;
+            }
+        }
+        if look == Look::Third {
+            self.votes.clear();
+        }
+        flipped
+    }
+
+    /// The look due at frame `frame` (the earliest not taken), marking it
+    /// taken.
+    fn due(&mut self, frame: usize) -> Option<Look> {
+        if self.second.is_some_and(|f| frame >= f) {
+            self.second = None;
+            Some(Look::Second)
+        } else if self.second.is_none() && self.third.is_some_and(|f| frame >= f) {
+            self.third = None;
+            Some(Look::Third)
+        } else {
+            None
+        }
+    }
+}
+
+/// How far apart two orientations of the object are, degrees: the whole
+/// rotation between them, or for a shape a spin about its `y` axis does
+/// not change (`symmetric`: bottle, bowl, can), the angle between their
+/// `y` axes.
+fn apart(symmetric: bool, a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
+    if symmetric {
+        (a * Vector3::y()).angle(&(b * Vector3::y())).to_degrees()
+    } else {
+        // Not `angle_to`: a product of rotations rounds its trace past 3,
+        // and `acos` of that is NaN.
+        universal6d_core::rotation_angle(&(a.inverse() * b)).to_degrees()
+    }
+}
+
+/// Which of the later looks is due.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Look {
+    Second,
+    Third,
 }
 
 /// Rendered pixels of the object that agree with the observed depth, that
@@ -558,7 +669,7 @@ impl Tracker {
             frames: 0,
             reinitialisations: 0,
             ego: CameraMotion::new(TrackerConfig::default().ego_points),
-            look_at: None,
+            looks: Looks::default(),
         }
     }
 
@@ -580,9 +691,10 @@ impl Tracker {
 
     /// Starts from a known pose and size (another estimator's, or ground
     /// truth) instead of a full estimate: the next frame is tracked from it.
-    /// `mask` is the object's mask in the frame of that pose. The second
-    /// look ([`TrackerConfig::second_look`]) checks that pose as it checks a
-    /// first estimate; set it to 0 to trust the pose as given. Without that
+    /// `mask` is the object's mask in the frame of that pose. The later
+    /// looks ([`TrackerConfig::second_look`], [`TrackerConfig::third_look`])
+    /// check that pose as they check a first estimate; set the second to 0
+    /// to trust the pose as given. Without that
     /// frame the surface seen so far starts empty: [`Tracker::start_in`]
     /// starts it from the frame's depth.
     pub fn start(&mut self, pose: Sim3, extents: Vector3<f64>, mask: Mask) {
@@ -602,7 +714,7 @@ impl Tracker {
         self.velocity = Sim3::identity();
         self.frames = 1;
         // Its frame was frame 0.
-        self.look_at = self.second_look_after(0);
+        self.looks = self.looks_after(0);
         // The frame of that pose was not seen here: the next frame's
         // motion is not measured against an older one.
         self.ego.reset();
@@ -660,7 +772,7 @@ impl Tracker {
         self.cloud = Cloud::default();
         self.last = None;
         self.frames = 0;
-        self.look_at = None;
+        self.looks = Looks::default();
         self.ego.reset();
     }
 
@@ -815,7 +927,7 @@ impl Tracker {
     /// The first frame(s): a full estimate, whatever it scores.
     fn initialise(&mut self, frame: &RgbdFrame, mask: &Mask) -> Result<TrackState, PipelineError> {
         let e = self.full_estimate(frame, mask)?;
-        self.look_at = self.second_look_after(self.frames);
+        self.looks = self.looks_after(self.frames);
         self.commit(frame, mask, e, TrackStatus::Initialised)
     }
 
@@ -881,20 +993,21 @@ impl Tracker {
         };
         let lost = judged < cfg.min_agreement || mask_iou < cfg.min_mask_iou;
         let mut look_ms = 0.0;
-        if self.look_at.is_some_and(|f| self.frames >= f)
-            && fitted.is_some()
+        if fitted.is_some()
             && !lost
             && visible >= cfg.min_visible
+            && let Some(look) = self.looks.due(self.frames)
         {
-            self.look_at = None;
             let again = self.estimate_mask(frame, mask, &region, &shape, &pose)?;
-            // Whatever stops the second estimate, the track goes on.
-            if again.count() >= crate::SMALL_MASK_PX
-                && let Ok(e) = self.full_estimate(frame, &again)
-            {
+            // Whatever stops the estimate, the track goes on.
+            let e = if again.count() >= crate::SMALL_MASK_PX {
+                self.full_estimate(frame, &again).ok()
+            } else {
+                None
+            };
+            if let Some(e) = e {
                 look_ms = e.estimate_ms;
-                let apart = self.apart(&pose, &e.pose);
-                if apart > SECOND_LOOK_DEG && e.agreement > agree && e.visible >= cfg.min_visible {
+                if self.looks_flipped(look, &pose, &e, agree) {
                     self.reinitialisations += 1;
                     return self.commit(frame, &again, e, TrackStatus::Reinitialised);
                 }
@@ -964,6 +1077,9 @@ impl Tracker {
         self.reinitialisations += 1;
         match self.full_estimate(frame, &restart) {
             Ok(e) if e.agreement >= cfg.min_agreement && e.visible >= cfg.min_visible => {
+                // A look still due votes against this estimate, not the
+                // lost one.
+                self.looks.votes = vec![Rotation3::identity()];
                 self.commit(frame, &restart, e, TrackStatus::Reinitialised)
             }
             Ok(e) => {
@@ -1099,11 +1215,31 @@ impl Tracker {
         Ok(Some(Fitted::new(pose, target.points)))
     }
 
-    /// The frame of the second look at a pose of frame `frame`
-    /// ([`TrackerConfig::second_look`]).
-    fn second_look_after(&self, frame: usize) -> Option<usize> {
-        let k = self.config.second_look;
-        (k > 0).then_some(frame + k)
+    /// The later looks at a pose of frame `frame`
+    /// ([`TrackerConfig::second_look`], [`TrackerConfig::third_look`]),
+    /// with that pose as the first vote.
+    fn looks_after(&self, frame: usize) -> Looks {
+        let at = |k: usize| (k > 0).then_some(frame + k);
+        Looks {
+            second: at(self.config.second_look),
+            third: at(self.config.second_look).and(at(self.config.third_look)),
+            votes: vec![Rotation3::identity()],
+        }
+    }
+
+    /// Whether the estimate `e` of a later look finds the track at `pose`
+    /// flipped, so that it replaces it ([`Looks::decide`]); an estimate
+    /// that sees less of the object than [`TrackerConfig::min_visible`]
+    /// neither replaces the track nor votes.
+    fn looks_flipped(&mut self, look: Look, pose: &Sim3, e: &Estimated, agree: f64) -> bool {
+        if e.visible < self.config.min_visible {
+            return false;
+        }
+        let vote = pose.rotation.inverse() * e.pose.rotation;
+        let symmetric = crate::estimator::rotationally_symmetric(&self.reference.category);
+        self.looks.decide(look, vote, e.agreement > agree, |a, b| {
+            apart(symmetric, a, b)
+        })
     }
 
     /// The mask a full estimate of this frame runs on: the given one, or
@@ -1119,18 +1255,6 @@ impl Tracker {
         match mask {
             Some(m) => Ok(m.clone()),
             None => self.near_depth(frame, region, shape, pose),
-        }
-    }
-
-    /// How far apart two poses of the object are, degrees: their whole
-    /// rotation, or for a shape a spin about its `y` axis does not change
-    /// (bottle, bowl, can), the angle between their `y` axes.
-    fn apart(&self, a: &Sim3, b: &Sim3) -> f64 {
-        if crate::estimator::rotationally_symmetric(&self.reference.category) {
-            let (ya, yb) = (a.rotation * Vector3::y(), b.rotation * Vector3::y());
-            ya.angle(&yb).to_degrees()
-        } else {
-            a.rotation_angle_rad(b).to_degrees()
         }
     }
 
@@ -1249,7 +1373,93 @@ impl Tracker {
 
 #[cfg(test)]
 mod tests {
-    use super::depth_verdict;
+    use nalgebra::{Rotation3, Vector3};
+
+    use super::{Look, Looks, apart, depth_verdict};
+
+    fn about_y(deg: f64) -> Rotation3<f64> {
+        Rotation3::from_axis_angle(&Vector3::y_axis(), deg.to_radians())
+    }
+
+    fn looks() -> Looks {
+        Looks {
+            second: Some(10),
+            third: Some(30),
+            votes: vec![Rotation3::identity()],
+        }
+    }
+
+    #[test]
+    fn the_looks_fall_due_in_turn_and_once() {
+        let mut l = looks();
+        assert_eq!(l.due(9), None);
+        assert_eq!(l.due(10), Some(Look::Second));
+        assert_eq!(l.due(11), None);
+        assert_eq!(l.due(30), Some(Look::Third));
+        assert_eq!(l.due(31), None);
+        // A second look put off past the third's frame comes first.
+        let mut late = looks();
+        assert_eq!(late.due(35), Some(Look::Second));
+        assert_eq!(late.due(35), Some(Look::Third));
+    }
+
+    #[test]
+    fn two_of_three_estimates_replace_the_track() {
+        let whole = |a: &Rotation3<f64>, b: &Rotation3<f64>| apart(false, a, b);
+        // The second estimate is a flip (180 degrees about up) but agrees
+        // less with the depth: the track stays, the vote is kept.
+        let mut l = looks();
+        assert!(!l.decide(Look::Second, about_y(180.0), false, whole));
+        assert_eq!(l.votes.len(), 2);
+        // The third agrees with the second (within 45 degrees): replaced,
+        // and the votes are gone.
+        assert!(l.decide(Look::Third, about_y(150.0), false, whole));
+        assert!(l.votes.is_empty());
+        // A third estimate that agrees with neither, or near the track,
+        // leaves it.
+        for third in [about_y(90.0), about_y(20.0)] {
+            let mut l = looks();
+            assert!(!l.decide(Look::Second, about_y(180.0), false, whole));
+            assert!(!l.decide(Look::Third, third, false, whole));
+        }
+        // Near the track, the second estimate replaces nothing, however
+        // well it agrees.
+        assert!(!looks().decide(Look::Second, about_y(30.0), true, whole));
+    }
+
+    #[test]
+    fn after_a_replacement_the_votes_are_relative_to_the_new_track() {
+        let whole = |a: &Rotation3<f64>, b: &Rotation3<f64>| apart(false, a, b);
+        // The second look replaces the track by its estimate, 120 degrees
+        // about up from it: relative to the new track the first estimate
+        // is at -120 degrees and the second at 0.
+        let mut l = looks();
+        assert!(l.decide(Look::Second, about_y(120.0), true, whole));
+        assert!(whole(&l.votes[0], &about_y(-120.0)) < 1e-6);
+        // (Its own vote times its inverse rounds past the identity: the
+        // angle must still be a number.)
+        assert!(whole(&l.votes[1], &Rotation3::identity()) < 1e-6);
+        // A third estimate at +120 degrees from the new track agrees with
+        // neither (with the votes left as they were, it would have agreed
+        // with the second's +120 and replaced the track).
+        assert!(!l.decide(Look::Third, about_y(120.0), false, whole));
+        // One back at the first estimate's orientation does: two of three.
+        let mut l = looks();
+        assert!(l.decide(Look::Second, about_y(120.0), true, whole));
+        assert!(l.decide(Look::Third, about_y(-110.0), false, whole));
+    }
+
+    #[test]
+    fn a_lathe_shape_s_votes_compare_up_axes_only() {
+        let up = |a: &Rotation3<f64>, b: &Rotation3<f64>| apart(true, a, b);
+        // A spin about up is the same pose of a bottle.
+        let mut l = looks();
+        assert!(!l.decide(Look::Second, about_y(180.0), true, up));
+        // Upside down (180 degrees about x) is not.
+        let down = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        assert!((apart(true, &Rotation3::identity(), &down) - 180.0).abs() < 1e-9);
+        assert!(looks().decide(Look::Second, down, true, up));
+    }
 
     #[test]
     fn the_depth_agrees_contradicts_or_says_nothing() {

@@ -341,7 +341,8 @@ fn first_of(
 
 /// A track started flipped (the pose turned 180 degrees about the
 /// object's up axis: a camera's lens taken for its back) is put right by
-/// the second look; one started right is confirmed and left as it was.
+/// the second look; one started right is confirmed and left as it was. A
+/// third look then confirms either.
 #[test]
 fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
     // The first camera (6559 pixels).
@@ -357,9 +358,10 @@ fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
         ..o.pose
     };
     // (status, rotation error in degrees, whether a forward ran) per frame.
-    let run = |start: Sim3, second_look: usize| {
+    let run_looks = |start: Sim3, second_look: usize, third_look: usize| {
         let mut cfg = TrackerConfig::default();
         cfg.second_look = second_look;
+        cfg.third_look = third_look;
         let mut t = Tracker::new(est.clone(), reference.clone())
             .with_config(cfg)
             .unwrap();
@@ -375,6 +377,7 @@ fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
         }
         out
     };
+    let run = |start: Sim3, second_look: usize| run_looks(start, second_look, 0);
     use TrackStatus::{Reinitialised, Tracked};
     // Flipped, the depth does not lose it (179.9 and 179.7 degrees off on
     // frames 1 and 2); the second estimate, on frame 3, is 1.3 degrees off.
@@ -410,6 +413,35 @@ fn the_second_look_puts_a_flipped_track_right_and_leaves_a_right_one() {
             "{right:?}"
         );
     }
+    // A third look on frame 5 agrees with the track, right from the start
+    // or put right on frame 3, and leaves it as it is.
+    for (start, replaced) in [(o.pose, false), (turned, true)] {
+        let looked = run_looks(start, 3, 5);
+        for (i, (status, rot, forward)) in looked.iter().enumerate() {
+            let frame = i + 1;
+            let status_then = if replaced && frame == 3 {
+                Reinitialised
+            } else {
+                Tracked
+            };
+            assert!(
+                *status == status_then
+                    && *forward == (frame == 3 || frame == 5)
+                    && (frame < 3 || *rot < 5.0),
+                "frame {frame}: {looked:?}"
+            );
+        }
+    }
+    // The third look must come after the second.
+    let mut cfg = TrackerConfig::default();
+    cfg.third_look = cfg.second_look;
+    assert!(matches!(
+        Tracker::new(est.clone(), reference.clone()).with_config(cfg),
+        Err(PipelineError::InvalidConfig {
+            field: "third_look",
+            ..
+        })
+    ));
 }
 
 #[test]
