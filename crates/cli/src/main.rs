@@ -88,7 +88,7 @@ enum SynthCommand {
         /// Split folder name.
         #[arg(long, default_value = "test")]
         split: String,
-        /// Dataset root to write (models/, <split>/, test_targets_bop19.json).
+        /// Dataset root to write (models/, SPLIT/ named by --split, test_targets_bop19.json).
         #[arg(long)]
         output: PathBuf,
     },
