@@ -6,9 +6,9 @@
 //! target mask in its mask loss `L_m = 1 − IoU(M_r, M_t)`. This crate renders
 //! both:
 //!
-//! * [`Renderer`] — the trait: a [`Mesh`](universal6d_core::Mesh) at a
-//!   [`Sim3`](universal6d_core::Sim3) pose through
-//!   [`Intrinsics`](universal6d_core::Intrinsics) gives a [`Rendering`]:
+//! * [`Renderer`] — the trait: a [`Mesh`] at a
+//!   [`Sim3`] pose through
+//!   [`Intrinsics`] gives a [`Rendering`]:
 //!   colour, depth, mask, per-pixel **object coordinates** (so a reference
 //!   keypoint lifts to a model point with no depth noise), triangle id and
 //!   barycentrics.
