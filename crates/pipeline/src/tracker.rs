@@ -530,8 +530,8 @@ impl Looks {
     /// Records the estimate of `look`, `vote` (its rotation relative to
     /// the track), and says whether it replaces the track. The second
     /// look: when it is more than [`SECOND_LOOK_DEG`] from the track
-    /// (`apart` from the identity) and `agrees_better` (with the depth
-    /// than the track). The third: when it is more than that from the
+    /// ([`apart`] from the identity; `symmetric`: by the up axes only) and
+    /// `agrees_better` (with the depth than the track). The third: when it is more than that from the
     /// track and within it of an earlier estimate (two of three); it is
     /// the last, so the votes go. On a replacement the votes are
     /// re-expressed relative to the new track.
@@ -540,16 +540,16 @@ impl Looks {
         look: Look,
         vote: Rotation3<f64>,
         agrees_better: bool,
-        apart: impl Fn(&Rotation3<f64>, &Rotation3<f64>) -> f64,
+        symmetric: bool,
     ) -> bool {
-        let away = apart(&Rotation3::identity(), &vote) > SECOND_LOOK_DEG;
+        let away = apart(symmetric, &Rotation3::identity(), &vote) > SECOND_LOOK_DEG;
         let flipped = away
             && match look {
                 Look::Second => agrees_better,
                 Look::Third => self
                     .votes
                     .iter()
-                    .any(|v| apart(v, &vote) <= SECOND_LOOK_DEG),
+                    .any(|v| apart(symmetric, v, &vote) <= SECOND_LOOK_DEG),
             };
         self.votes.push(vote);
         if flipped {
@@ -1000,12 +1000,9 @@ impl Tracker {
         {
             let again = self.estimate_mask(frame, mask, &region, &shape, &pose)?;
             // Whatever stops the estimate, the track goes on.
-            let e = if again.count() >= crate::SMALL_MASK_PX {
-                self.full_estimate(frame, &again).ok()
-            } else {
-                None
-            };
-            if let Some(e) = e {
+            if again.count() >= crate::SMALL_MASK_PX
+                && let Ok(e) = self.full_estimate(frame, &again)
+            {
                 look_ms = e.estimate_ms;
                 if self.looks_flipped(look, &pose, &e, agree) {
                     self.reinitialisations += 1;
@@ -1237,9 +1234,8 @@ impl Tracker {
         }
         let vote = pose.rotation.inverse() * e.pose.rotation;
         let symmetric = crate::estimator::rotationally_symmetric(&self.reference.category);
-        self.looks.decide(look, vote, e.agreement > agree, |a, b| {
-            apart(symmetric, a, b)
-        })
+        self.looks
+            .decide(look, vote, e.agreement > agree, symmetric)
     }
 
     /// The mask a full estimate of this frame runs on: the given one, or
@@ -1405,7 +1401,7 @@ mod tests {
 
     #[test]
     fn two_of_three_estimates_replace_the_track() {
-        let whole = |a: &Rotation3<f64>, b: &Rotation3<f64>| apart(false, a, b);
+        let whole = false;
         // The second estimate is a flip (180 degrees about up) but agrees
         // less with the depth: the track stays, the vote is kept.
         let mut l = looks();
@@ -1429,16 +1425,16 @@ mod tests {
 
     #[test]
     fn after_a_replacement_the_votes_are_relative_to_the_new_track() {
-        let whole = |a: &Rotation3<f64>, b: &Rotation3<f64>| apart(false, a, b);
+        let whole = false;
         // The second look replaces the track by its estimate, 120 degrees
         // about up from it: relative to the new track the first estimate
         // is at -120 degrees and the second at 0.
         let mut l = looks();
         assert!(l.decide(Look::Second, about_y(120.0), true, whole));
-        assert!(whole(&l.votes[0], &about_y(-120.0)) < 1e-6);
+        assert!(apart(whole, &l.votes[0], &about_y(-120.0)) < 1e-6);
         // (Its own vote times its inverse rounds past the identity: the
         // angle must still be a number.)
-        assert!(whole(&l.votes[1], &Rotation3::identity()) < 1e-6);
+        assert!(apart(whole, &l.votes[1], &Rotation3::identity()) < 1e-6);
         // A third estimate at +120 degrees from the new track agrees with
         // neither (with the votes left as they were, it would have agreed
         // with the second's +120 and replaced the track).
@@ -1451,7 +1447,7 @@ mod tests {
 
     #[test]
     fn a_lathe_shape_s_votes_compare_up_axes_only() {
-        let up = |a: &Rotation3<f64>, b: &Rotation3<f64>| apart(true, a, b);
+        let up = true;
         // A spin about up is the same pose of a bottle.
         let mut l = looks();
         assert!(!l.decide(Look::Second, about_y(180.0), true, up));
