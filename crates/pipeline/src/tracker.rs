@@ -17,6 +17,7 @@ use nalgebra::{Point3, Rotation3, Vector3};
 use universal6d_core::{DepthImage, Mask, Mesh, RgbdFrame, Sim3};
 use universal6d_features3d::{PointIndex, estimate_normals};
 use universal6d_refine::{RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane};
+use universal6d_registration::support_plane;
 
 use crate::estimator::ms;
 use crate::{CameraMotion, Estimator, PipelineError, PoseEstimate, ReferenceModel, Warning};
@@ -636,6 +637,33 @@ fn depth_verdict(observed: f32, z: f64, tolerance: f64) -> Option<bool> {
     }
 }
 
+/// Depth points within this many metres of the supporting plane are the
+/// table, not the object: [`support_plane`]'s own inlier threshold.
+const ON_PLANE_M: f64 = 0.01;
+
+/// `mask` less its pixels on the plane the object stands on or below it
+/// (within [`ON_PLANE_M`] of it, or behind it), when [`support_plane`]
+/// finds one that holds at least `min_share` of the ring around the mask;
+/// else `mask` as it is. The tracker's own masks (its silhouette grown,
+/// the depths near the object's) take in the table round the object's
+/// foot, and a full estimate on them fits the table too.
+fn off_support(frame: &RgbdFrame, mask: &Mask, min_share: f64) -> Result<Mask, PipelineError> {
+    let Some(plane) = support_plane(frame, mask)?.filter(|p| p.inlier_share >= min_share) else {
+        return Ok(mask.clone());
+    };
+    let k = frame.intrinsics();
+    let depth = frame.depth();
+    Ok(Mask::from_fn(mask.width(), mask.height(), |u, v| {
+        let d = depth.get(u, v).copied().unwrap_or(0.0);
+        mask.get(u, v).copied().unwrap_or(false)
+            && DepthImage::is_valid_depth(d)
+            && plane
+                .plane
+                .signed_distance(&k.unproject_pixel(u, v, f64::from(d)))
+                > ON_PLANE_M
+    }))
+}
+
 /// The rendered pixels (`rendered`, 0 where empty) that no nearer
 /// observed surface hides (by more than `tolerance` metres).
 fn not_hidden(rendered: &DepthImage, observed: &DepthImage, tolerance: f64) -> Mask {
@@ -1239,7 +1267,8 @@ impl Tracker {
     }
 
     /// The mask a full estimate of this frame runs on: the given one, or
-    /// the searched region's pixels near the object's depth at `pose`.
+    /// the searched region's pixels near the object's depth at `pose`, off
+    /// the table ([`off_support`]).
     fn estimate_mask(
         &self,
         frame: &RgbdFrame,
@@ -1250,7 +1279,10 @@ impl Tracker {
     ) -> Result<Mask, PipelineError> {
         match mask {
             Some(m) => Ok(m.clone()),
-            None => self.near_depth(frame, region, shape, pose),
+            None => {
+                let near = self.near_depth(frame, region, shape, pose)?;
+                off_support(frame, &near, self.estimator.config.upright.min_inlier_share)
+            }
         }
     }
 
@@ -1371,7 +1403,9 @@ impl Tracker {
 mod tests {
     use nalgebra::{Rotation3, Vector3};
 
-    use super::{Look, Looks, apart, depth_verdict};
+    use universal6d_core::{DepthImage, Intrinsics, Mask, RgbImage, RgbdFrame};
+
+    use super::{Look, Looks, apart, depth_verdict, off_support};
 
     fn about_y(deg: f64) -> Rotation3<f64> {
         Rotation3::from_axis_angle(&Vector3::y_axis(), deg.to_radians())
@@ -1468,5 +1502,41 @@ mod tests {
         assert_eq!(depth_verdict(0.4, 0.5, 0.015), None);
         assert_eq!(depth_verdict(0.0, 0.5, 0.015), None);
         assert_eq!(depth_verdict(f32::NAN, 0.5, 0.015), None);
+    }
+
+    /// A table 1 m away facing the camera, a box standing 10 cm in front
+    /// of it over pixels 40..60 (both ways), and `depth_of` for the rest.
+    fn table_and_box(depth_of: impl Fn(u32, u32) -> f32) -> RgbdFrame {
+        let k = Intrinsics::new(100.0, 100.0, 50.0, 50.0, 100, 100).unwrap();
+        let inside = |u: u32, v: u32| (40..60).contains(&u) && (40..60).contains(&v);
+        let depth = DepthImage::from_fn(
+            100,
+            100,
+            |u, v| {
+                if inside(u, v) { 0.9 } else { depth_of(u, v) }
+            },
+        );
+        RgbdFrame::new(RgbImage::filled(100, 100, [128; 3]), depth, k).unwrap()
+    }
+
+    #[test]
+    fn the_table_round_the_foot_leaves_the_tracker_s_mask() {
+        let frame = table_and_box(|_, _| 1.0);
+        // The box's pixels and 6 pixels of table round them.
+        let mask = Mask::from_fn(100, 100, |u, v| {
+            (34..66).contains(&u) && (34..66).contains(&v)
+        });
+        let off = off_support(&frame, &mask, 0.5).unwrap();
+        assert_eq!(mask.count(), 32 * 32);
+        assert_eq!(off.count(), 20 * 20);
+        assert_eq!(off.get(40, 40), Some(&true));
+        assert_eq!(off.get(59, 59), Some(&true));
+        assert_eq!(off.get(39, 50), Some(&false));
+        // No plane round the mask (no depth there): the mask as it is.
+        let frame = table_and_box(|_, _| 0.0);
+        assert_eq!(off_support(&frame, &mask, 0.5).unwrap(), mask);
+        // A plane holding less of the ring than asked: as it is too.
+        let rough = table_and_box(|u, v| if (u + v) % 2 == 0 { 1.0 } else { 1.3 });
+        assert_eq!(off_support(&rough, &mask, 0.6).unwrap(), mask);
     }
 }

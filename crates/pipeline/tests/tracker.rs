@@ -483,7 +483,8 @@ fn a_reference_deeper_than_the_object_does_not_lose_a_right_track() {
     let lowest = seen.iter().map(|s| s.3).fold(f64::INFINITY, f64::min);
     assert!(lowest < 0.6, "{lowest}");
     // Judged against the reference, it is taken for lost at frame 34 and
-    // estimated again (with a forward), 21 mm off from then on.
+    // estimated again (with a forward), 24-25 degrees and 18-19 mm off from
+    // then on (21 mm, before the tracker's own masks left out the table).
     let (reference_judged, forwards) = run(false);
     assert!(forwards > 0);
     let first = reference_judged
@@ -493,7 +494,9 @@ fn a_reference_deeper_than_the_object_does_not_lose_a_right_track() {
     assert_eq!(first, Some(34), "{reference_judged:?}");
     assert_eq!(reference_judged[33].0, TrackStatus::Reinitialised);
     assert!(
-        reference_judged[33..].iter().all(|s| s.2 > 0.018),
+        reference_judged[33..]
+            .iter()
+            .all(|s| s.1 > 20.0 && s.2 > 0.017),
         "{reference_judged:?}"
     );
 }
