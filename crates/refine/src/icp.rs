@@ -659,12 +659,19 @@ impl Default for PlaneStep {
 /// 79.6, 10°5cm 84.0 → 86.0, 5°2cm 60.6 → 65.7, mean translation error
 /// 1.43 → 1.15 cm (laptops 4.24 → 2.46 cm), no drift on 46 tracks either
 /// way; IoU50 93.4 → 92.8 and flipped frames 0.9 → 3.8 % (one laptop,
-/// lost and estimated again 5 times, ended on a flipped estimate). 0.05
+/// lost and estimated again 5 times, ended on a flipped estimate). That
+/// was 0.01; 0.025, against it, kept three laptops of the tracking
+/// benchmark from sliding 2-7 cm along their hinge (their slide's
+/// curvature was 1.2-2 % of the best-fixed shift's): there 10°5cm 87.4 →
+/// 88.1 and 10°2cm 79.6 → 81.8, no drift on 68 of 76 tracks instead of
+/// 67 (two mugs more drift), and on the development sequences 10°5cm
+/// 86.5 → 86.9, 10°2cm 77.7 → 79.8, no drift on 48 tracks instead of 47
+/// (the README has every column). 0.05
 /// held the mugs' slides too (2 of them drifted); holding the turns as
 /// well (the 6 x 6 system's weak directions, turns in metres at the
 /// object's size) kept the bowls' and cameras' tilt errors (10°2cm 88.0
 /// → 77.8 and 92.0 → 85.8).
-pub const ICP_HOLD: f64 = 0.01;
+pub const ICP_HOLD: f64 = 0.025;
 
 /// The damping of [`icp_point_to_plane`]: this share of the mean
 /// curvature of the step's normal equations is added to their diagonal
@@ -967,6 +974,23 @@ mod tests {
         let mut basis = Matrix6::identity();
         basis.fixed_view_mut::<3, 3>(3, 3).copy_from(r.matrix());
         basis * local * basis.transpose()
+    }
+
+    /// The tracker's bar ([`super::ICP_HOLD`]) holds a shift fixed at 1.5 %
+    /// of the best-fixed one's curvature (the benchmark laptops' slides
+    /// along the hinge were at 1.2-2 %), and lets one at 5 % step.
+    #[test]
+    fn the_tracker_s_bar_holds_a_hinge_slide_and_not_a_fixed_shift() {
+        let turn = [0.3, -0.2, 0.1];
+        let weak = Rotation3::from_euler_angles(turn[0], turn[1], turn[2]) * Vector3::z();
+        let b = Vector6::new(0.1, -0.2, 0.3, 0.4, -0.5, 0.6);
+        let along = |weakest: f64| {
+            let a = system([1.0, 0.5, weakest], turn, 0.1);
+            let x = held_step(&a, &a, &b, super::ICP_HOLD).unwrap();
+            Vector3::new(x[3], x[4], x[5]).dot(&weak)
+        };
+        assert!(along(0.015).abs() < 1e-9, "{}", along(0.015));
+        assert!(along(0.05).abs() > 1.0, "{}", along(0.05));
     }
 
     proptest! {
