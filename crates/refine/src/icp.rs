@@ -661,8 +661,9 @@ impl Default for PlaneStep {
 /// way; IoU50 93.4 → 92.8 and flipped frames 0.9 → 3.8 % (one laptop,
 /// lost and estimated again 5 times, ended on a flipped estimate). That
 /// was 0.01; 0.025, against it, kept three laptops of the tracking
-/// benchmark from sliding 2-7 cm along their hinge (their slide's
-/// curvature was 1.2-2 % of the best-fixed shift's): there 10°5cm 87.4 →
+/// benchmark from drifting 2-7 cm between frames 10 and 100 (the slide
+/// along the hinge of one of them, measured, was fixed at 1.2-2 % of the
+/// best-fixed shift's curvature): there 10°5cm 87.4 →
 /// 88.1 and 10°2cm 79.6 → 81.8, no drift on 68 of 76 tracks instead of
 /// 67 (two mugs more drift), and on the development sequences 10°5cm
 /// 86.5 → 86.9, 10°2cm 77.7 → 79.8, no drift on 48 tracks instead of 47
@@ -977,8 +978,8 @@ mod tests {
     }
 
     /// The tracker's bar ([`super::ICP_HOLD`]) holds a shift fixed at 1.5 %
-    /// of the best-fixed one's curvature (the benchmark laptops' slides
-    /// along the hinge were at 1.2-2 %), and lets one at 5 % step.
+    /// of the best-fixed one's curvature (a benchmark laptop's slide along
+    /// its hinge was at 1.2-2 %), and lets one at 5 % step.
     #[test]
     fn the_tracker_s_bar_holds_a_hinge_slide_and_not_a_fixed_shift() {
         let turn = [0.3, -0.2, 0.1];
