@@ -17,7 +17,7 @@ use nalgebra::{Point3, Rotation3, Vector3};
 use universal6d_core::{DepthImage, Mask, Mesh, RgbdFrame, Sim3};
 use universal6d_features3d::{PointIndex, estimate_normals};
 use universal6d_refine::{RefineTarget, SurfaceSamples, Visibility, icp_point_to_plane};
-use universal6d_registration::support_plane;
+use universal6d_registration::{SUPPORT_PLANE_TOLERANCE_M, support_plane};
 
 use crate::estimator::ms;
 use crate::{CameraMotion, Estimator, PipelineError, PoseEstimate, ReferenceModel, Warning};
@@ -637,12 +637,9 @@ fn depth_verdict(observed: f32, z: f64, tolerance: f64) -> Option<bool> {
     }
 }
 
-/// Depth points within this many metres of the supporting plane are the
-/// table, not the object: [`support_plane`]'s own inlier threshold.
-const ON_PLANE_M: f64 = 0.01;
-
 /// `mask` less its pixels on the plane the object stands on or below it
-/// (within [`ON_PLANE_M`] of it, or behind it), when [`support_plane`]
+/// (within [`SUPPORT_PLANE_TOLERANCE_M`] of it, the plane fit's own inlier
+/// threshold, or behind it), when [`support_plane`]
 /// finds one that holds at least `min_share` of the ring around the mask;
 /// else `mask` as it is. The tracker's own masks (its silhouette grown,
 /// the depths near the object's) take in the table round the object's
@@ -660,7 +657,7 @@ fn off_support(frame: &RgbdFrame, mask: &Mask, min_share: f64) -> Result<Mask, P
             && plane
                 .plane
                 .signed_distance(&k.unproject_pixel(u, v, f64::from(d)))
-                > ON_PLANE_M
+                > SUPPORT_PLANE_TOLERANCE_M
     }))
 }
 

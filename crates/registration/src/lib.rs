@@ -73,7 +73,9 @@ mod umeyama;
 pub use anisotropic::{AnisotropicSim3, umeyama_anisotropic};
 pub use error::{Degeneracy, RegistrationError};
 pub use estimator::{AnisotropicEstimator, Correspondence, SimilarityEstimator};
-pub use plane::{Plane, PlaneEstimator, SupportPlane, fit_plane, support_plane};
+pub use plane::{
+    Plane, PlaneEstimator, SUPPORT_PLANE_TOLERANCE_M, SupportPlane, fit_plane, support_plane,
+};
 pub use ransac::{
     Consensus, Estimator, InlierCount, Msac, RansacConfig, RansacResult, Sampler, Threshold,
     UniformSampler, ransac, ransac_similarity, ransac_umeyama,

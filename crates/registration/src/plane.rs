@@ -119,7 +119,12 @@ pub struct SupportPlane {
     pub support: usize,
 }
 
-/// Fits the supporting plane of the object under `mask`: RANSAC (1 cm) on
+/// [`support_plane`]'s inlier threshold, metres: a depth point this near
+/// the fitted plane lies on it (the table, not the object on it).
+pub const SUPPORT_PLANE_TOLERANCE_M: f64 = 0.01;
+
+/// Fits the supporting plane of the object under `mask`: RANSAC
+/// ([`SUPPORT_PLANE_TOLERANCE_M`], 1 cm) on
 /// the depth points in a ring 4 to 20 pixels around the mask, with the
 /// normal turned towards the camera. `None` with fewer than 50 ring points
 /// or no plane. The trivial baseline's "up" and the estimator's gravity
@@ -142,7 +147,7 @@ pub fn support_plane(
         return Ok(None);
     }
     let cfg = RansacConfig {
-        threshold: crate::Threshold::Absolute(0.01),
+        threshold: crate::Threshold::Absolute(SUPPORT_PLANE_TOLERANCE_M),
         ..RansacConfig::default()
     };
     let Ok(r) = fit_plane(&support, &cfg) else {
