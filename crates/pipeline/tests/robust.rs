@@ -61,6 +61,40 @@ fn upright_roll_stands_the_ground_truth_up_axis_up() {
 }
 
 #[test]
+fn the_support_plane_is_the_table_not_a_neighbour_s_face() {
+    // A small object beside a larger one can have the larger one's face
+    // fill most of its depth ring; that face is not under it. Every plane
+    // `support_plane` finds must be the table: the normal of the scene's
+    // untilted objects (their up axis). Seeds 20-29 hold three objects
+    // whose ring's dominant plane is such a face (cans s20_1 and s25_2,
+    // 72 and 79 degrees off the table, and mug s27_2, 58 degrees). Set
+    // aside, the rest of the ring gives the table, or for s20_1 no plane
+    // under it at all.
+    let (mut planes, mut none) = (0, 0);
+    for seed in 20..30 {
+        let scene = generate(seed, &SceneConfig::default()).unwrap();
+        let Some(table) = scene
+            .objects
+            .iter()
+            .find(|o| !o.tilted)
+            .map(|o| o.pose.rotation * Vector3::y())
+        else {
+            continue;
+        };
+        for o in &scene.objects {
+            let Some(plane) = support_plane(&scene.frame, &o.mask).unwrap() else {
+                none += 1;
+                continue;
+            };
+            let off = plane.plane.normal.angle(&table).to_degrees();
+            assert!(off < 5.0, "seed {seed} {}: {off:.1} deg", o.id);
+            planes += 1;
+        }
+    }
+    assert_eq!((planes, none), (35, 1));
+}
+
+#[test]
 fn suspicious_inputs_are_named() {
     let k = Intrinsics::new(200.0, 200.0, 40.0, 30.0, 80, 60).unwrap();
     let frame = |d: f32| {

@@ -74,7 +74,8 @@ pub use anisotropic::{AnisotropicSim3, umeyama_anisotropic};
 pub use error::{Degeneracy, RegistrationError};
 pub use estimator::{AnisotropicEstimator, Correspondence, SimilarityEstimator};
 pub use plane::{
-    Plane, PlaneEstimator, SUPPORT_PLANE_TOLERANCE_M, SupportPlane, fit_plane, support_plane,
+    Plane, PlaneEstimator, SUPPORT_PLANE_FITS, SUPPORT_PLANE_TOLERANCE_M, SupportPlane, fit_plane,
+    support_plane,
 };
 pub use ransac::{
     Consensus, Estimator, InlierCount, Msac, RansacConfig, RansacResult, Sampler, Threshold,

@@ -130,6 +130,20 @@ pub const SUPPORT_PLANE_TOLERANCE_M: f64 = 0.01;
 /// or no plane. The trivial baseline's "up" and the estimator's gravity
 /// alignment both come from here.
 ///
+/// An object rises from its support: a plane with more of the object's
+/// own depth points behind it (on the side away from the camera) than
+/// above it, each by more than the tolerance, is not under the object. It
+/// is the face of something in front, such as a larger object that hides
+/// part of the ring. Such a plane is set aside with its inliers and the
+/// rest of the ring fitted again, up to [`SUPPORT_PLANE_FITS`] planes in
+/// all; `None` when none of them is under the object.
+/// [`SupportPlane::inlier_share`] is always a share of the whole ring. (On
+/// generated scenes, seeds 0–99, 8 of 369 objects had such a plane first,
+/// 20–90° off the table, each a can, bottle or mug beside a larger object:
+/// none of their points stood above it, and 49–100 % lay behind it. Over
+/// its true table no object had a point behind it, and at least 48 % of
+/// every object's points stood above it.)
+///
 /// # Errors
 /// [`universal6d_core::CoreError::SizeMismatch`] for a mask of another size
 /// than the frame.
@@ -150,10 +164,18 @@ pub fn support_plane(
         threshold: crate::Threshold::Absolute(SUPPORT_PLANE_TOLERANCE_M),
         ..RansacConfig::default()
     };
-    let Ok(r) = fit_plane(&support, &cfg) else {
-        return Ok(None);
-    };
-    Ok(r.model.map(|p| {
+    let object = frame.masked_points(mask)?;
+    let mut left = support.clone();
+    for _ in 0..SUPPORT_PLANE_FITS {
+        if left.len() < 50 {
+            break;
+        }
+        let Ok(r) = fit_plane(&left, &cfg) else {
+            return Ok(None);
+        };
+        let Some(p) = r.model else {
+            break;
+        };
         // Towards the camera: the camera (origin) is on the positive side.
         let plane = if p.offset < 0.0 {
             Plane {
@@ -163,12 +185,49 @@ pub fn support_plane(
         } else {
             p
         };
-        SupportPlane {
-            plane,
-            inlier_share: r.inliers.len() as f64 / support.len() as f64,
-            support: support.len(),
+        if object_above(&plane, &object) {
+            return Ok(Some(SupportPlane {
+                plane,
+                inlier_share: r.inliers.len() as f64 / support.len() as f64,
+                support: support.len(),
+            }));
         }
-    }))
+        let mut inlier = vec![false; left.len()];
+        for &i in &r.inliers {
+            inlier[i] = true;
+        }
+        left = left
+            .iter()
+            .zip(&inlier)
+            .filter_map(|(q, &on)| (!on).then_some(*q))
+            .collect();
+    }
+    Ok(None)
+}
+
+/// Planes [`support_plane`] fits at most, one after another, before it
+/// gives up on finding one under the object: the ring's dominant plane and
+/// two more. A ring seldom holds more than the table and one or two faces of
+/// the objects beside the target.
+pub const SUPPORT_PLANE_FITS: usize = 3;
+
+/// Whether `object` rises from `plane` rather than lying behind it: at
+/// least as many of its points stand more than the tolerance above the
+/// plane (on the camera's side) as lie more than the tolerance behind it.
+/// Points on the plane (the object's foot, table pixels inside a loose
+/// mask, a flat object) count for neither, so a sheet on a table still has
+/// the table as its support, and so does an object without depth points.
+fn object_above(plane: &Plane, object: &[Point3<f64>]) -> bool {
+    let (mut above, mut behind) = (0usize, 0usize);
+    for q in object {
+        let h = plane.signed_distance(q);
+        if h > SUPPORT_PLANE_TOLERANCE_M {
+            above += 1;
+        } else if h < -SUPPORT_PLANE_TOLERANCE_M {
+            behind += 1;
+        }
+    }
+    above >= behind
 }
 
 #[cfg(test)]
@@ -211,6 +270,55 @@ mod tests {
             let err = plane.normal.dot(&normal).abs().min(1.0).acos().to_degrees();
             assert!(err < 0.3, "trial {trial}: {err} deg");
         }
+    }
+
+    /// A camera looking straight down on a table 1.2 m away, at an object
+    /// whose top is at 1.0 m, beside a taller box whose top (0.8 m) fills
+    /// most of the ring round the object's mask. The box top is the ring's
+    /// dominant plane, but the object lies behind it; the plane under the
+    /// object is the table.
+    #[test]
+    fn a_plane_the_object_lies_behind_is_not_its_support() {
+        use universal6d_core::{DepthImage, Intrinsics, Mask, RgbImage, RgbdFrame};
+        let k = Intrinsics::new(100.0, 100.0, 50.0, 50.0, 100, 100).unwrap();
+        let object = |u: u32, v: u32| (40..60).contains(&u) && (40..60).contains(&v);
+        let frame = |box_depth: f32| {
+            let depth = DepthImage::from_fn(100, 100, |u, v| {
+                if object(u, v) {
+                    1.0
+                } else if u < 56 {
+                    box_depth
+                } else {
+                    1.2
+                }
+            });
+            RgbdFrame::new(RgbImage::filled(100, 100, [128; 3]), depth, k).unwrap()
+        };
+        let mask = Mask::from_fn(100, 100, object);
+        // The ring: 4 to 20 px round the mask (60 x 60 less 28 x 28
+        // pixels), of which the box holds every one left of u = 56.
+        let on_box = |u: u32, v: u32| {
+            let ring = (20..80).contains(&u) && (20..80).contains(&v);
+            let inner = (36..64).contains(&u) && (36..64).contains(&v);
+            ring && !inner && u < 56
+        };
+        let ring_px = 60 * 60 - 28 * 28;
+        let box_px = (0..100)
+            .flat_map(|v| (0..100).map(move |u| (u, v)))
+            .filter(|&(u, v)| on_box(u, v))
+            .count();
+        assert!(box_px * 2 > ring_px, "{box_px} of {ring_px}");
+        let s = support_plane(&frame(0.8), &mask).unwrap().unwrap();
+        assert!(s.plane.normal.z < -0.9999, "{:?}", s.plane.normal);
+        assert!((s.plane.offset - 1.2).abs() < 1e-6, "{}", s.plane.offset);
+        assert_eq!(s.support, ring_px);
+        let share = (ring_px - box_px) as f64 / ring_px as f64;
+        assert!((s.inlier_share - share).abs() < 1e-9, "{}", s.inlier_share);
+        // A box lower than the object (a step down from the table's level
+        // seen from above) is below it: its top is taken as it was.
+        let s = support_plane(&frame(1.1), &mask).unwrap().unwrap();
+        assert!((s.plane.offset - 1.1).abs() < 1e-6, "{}", s.plane.offset);
+        assert!((s.inlier_share - (1.0 - share)).abs() < 1e-9);
     }
 
     #[test]
