@@ -165,7 +165,8 @@ pub fn support_plane(
         ..RansacConfig::default()
     };
     let object = frame.masked_points(mask)?;
-    let mut left = support.clone();
+    let ring_points = support.len();
+    let mut left = support;
     for _ in 0..SUPPORT_PLANE_FITS {
         if left.len() < 50 {
             break;
@@ -188,8 +189,8 @@ pub fn support_plane(
         if object_above(&plane, &object) {
             return Ok(Some(SupportPlane {
                 plane,
-                inlier_share: r.inliers.len() as f64 / support.len() as f64,
-                support: support.len(),
+                inlier_share: r.inliers.len() as f64 / ring_points as f64,
+                support: ring_points,
             }));
         }
         let mut inlier = vec![false; left.len()];
