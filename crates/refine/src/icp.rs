@@ -570,7 +570,11 @@ pub enum Visibility<'m> {
 /// which only the base's and the lid's side edges fix) are also held
 /// ([`PlaneStep::default`], [`ICP_HOLD`]): they stay where the caller's
 /// prediction put them, rather than wander with the noise from frame to
-/// frame. Against a mesh (alone or beside a cloud) nothing is held: its
+/// frame. So is the spin about the object's own up axis where the seen
+/// surface leaves it free ([`PlaneStep::hold_spin`]: a mug whose handle is
+/// out of sight turns about its body's axis at no cost, and its origin,
+/// off that axis, turns round with it).
+/// Against a mesh (alone or beside a cloud) nothing is held: its
 /// edges are the reference's, not noise, and fix those shifts.
 /// `iterations` rounds, stopping when the step is below
 /// 1e-6 of the object's size. Returns the pose and the mean point-to-plane
@@ -623,6 +627,17 @@ pub struct PlaneStep {
     /// or a can's shape about its axis changes nothing the metric sees,
     /// and a weakly fixed tilt is better fitted than kept). 0: none held.
     pub hold_below: f64,
+    /// Also hold, under the same bar, the spin about the object's own up
+    /// (`y`) axis wherever that axis runs, with the shifts: the weak
+    /// directions are then those of the normal equations' block of the
+    /// shifts and that spin (in metres at the pairs' RMS distance from
+    /// the axis). A mug whose
+    /// handle is out of sight is a surface of revolution about an axis
+    /// that misses its origin (the box centre, towards the handle): its
+    /// spin is free, and as it wanders the origin turns round the axis (a
+    /// benchmark mug spun 70° in 100 frames, its origin 1.9 cm off). Only
+    /// the spin about `y` is held; the other turns stay free.
+    pub hold_spin: bool,
 }
 
 impl PlaneStep {
@@ -632,6 +647,7 @@ impl PlaneStep {
         Self {
             damping,
             hold_below: 0.0,
+            hold_spin: false,
         }
     }
 }
@@ -642,6 +658,7 @@ impl Default for PlaneStep {
         Self {
             damping: ICP_DAMPING,
             hold_below: ICP_HOLD,
+            hold_spin: true,
         }
     }
 }
@@ -875,7 +892,22 @@ pub fn icp_point_to_plane_within(
             a[(i, i)] += step.damping * if i < 3 { turn } else { shift } + 1e-12;
         }
         let x = if step.hold_below > 0.0 {
-            held_step(&undamped, &a, &b, step.hold_below)
+            // The spin about the object's up axis, a turn of 1/lever radians
+            // per unit, the lever the pairs' RMS distance from that axis
+            // through their centroid: a unit moves them by a metre (RMS),
+            // as a unit shift does, so that a box's spin, which its faces
+            // fix, compares with its shifts as their curvatures do.
+            let spin = step.hold_spin.then(|| {
+                let axis = pose.rotation * Vector3::y();
+                let lever = (pairs
+                    .iter()
+                    .map(|x| (x.0.coords - c).cross(&axis).norm_squared())
+                    .sum::<f64>()
+                    / pairs.len() as f64)
+                    .sqrt();
+                axis / lever.max(1e-6 * size)
+            });
+            held_step(&undamped, &a, &b, step.hold_below, spin)
         } else {
             a.cholesky().map(|ch| -ch.solve(&b))
         };
@@ -912,14 +944,20 @@ pub fn icp_point_to_plane_within(
 /// The damped Gauss-Newton step `-a⁻¹ b` with no shift along the
 /// directions whose curvature in `undamped`'s shift block is below
 /// `hold_below` of its largest ([`PlaneStep::hold_below`]); the turn stays
-/// free. `None` when the system is singular.
+/// free. With `spin` (a turn: the object's up axis over a lever), the
+/// block is that of the shifts and this spin, and the other turns stay
+/// free ([`PlaneStep::hold_spin`]). `None` when the system is singular.
 fn held_step(
     undamped: &nalgebra::Matrix6<f64>,
     a: &nalgebra::Matrix6<f64>,
     b: &nalgebra::Vector6<f64>,
     hold_below: f64,
+    spin: Option<nalgebra::Vector3<f64>>,
 ) -> Option<nalgebra::Vector6<f64>> {
-    use nalgebra::{DMatrix, DVector, Matrix3, Vector6};
+    use nalgebra::{DMatrix, Matrix3};
+    if let Some(spin) = spin {
+        return held_spin_step(undamped, a, b, hold_below, &spin);
+    }
     let shift: Matrix3<f64> = undamped.fixed_view::<3, 3>(3, 3).into_owned();
     let eig = shift.symmetric_eigen();
     let largest = eig.eigenvalues.max();
@@ -932,13 +970,64 @@ fn held_step(
         (r, _) if r < 3 => 0.0,
         (r, c) => eig.eigenvectors[(r - 3, kept[c - 3])],
     });
+    solve_within(&basis, a, b)
+}
+
+/// [`held_step`] with the spin `spin` held with the shifts.
+fn held_spin_step(
+    undamped: &nalgebra::Matrix6<f64>,
+    a: &nalgebra::Matrix6<f64>,
+    b: &nalgebra::Vector6<f64>,
+    hold_below: f64,
+    spin: &nalgebra::Vector3<f64>,
+) -> Option<nalgebra::Vector6<f64>> {
+    use nalgebra::{DMatrix, Matrix4, Matrix6x4, Vector3, Vector6};
+    let axis = spin.try_normalize(1e-300)?;
+    // The holdable directions: the spin, then the three shifts.
+    let mut h = Matrix6x4::<f64>::zeros();
+    h.fixed_view_mut::<3, 1>(0, 0).copy_from(spin);
+    for i in 0..3 {
+        h[(3 + i, 1 + i)] = 1.0;
+    }
+    let block: Matrix4<f64> = h.transpose() * undamped * h;
+    let eig = block.symmetric_eigen();
+    let largest = eig.eigenvalues.max();
+    let kept: Vec<usize> = (0..4)
+        .filter(|&i| eig.eigenvalues[i] >= hold_below * largest)
+        .collect();
+    // The free turns: the two orthogonal to the spin.
+    let u = if axis.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let t1 = axis.cross(&u).normalize();
+    let t2 = axis.cross(&t1);
+    let columns: Vec<Vector6<f64>> = [t1, t2]
+        .iter()
+        .map(|t| Vector6::new(t.x, t.y, t.z, 0.0, 0.0, 0.0))
+        .chain(kept.iter().map(|&k| h * eig.eigenvectors.column(k)))
+        .collect();
+    let basis = DMatrix::from_fn(6, columns.len(), |r, c| columns[c][r]);
+    solve_within(&basis, a, b)
+}
+
+/// The damped step `-a⁻¹ b` restricted to the span of `basis`'s columns
+/// (6 rows): `basis z` with `z` solving `(Bᵀ a B) z = -Bᵀ b`. `None` when
+/// that system is singular.
+fn solve_within(
+    basis: &nalgebra::DMatrix<f64>,
+    a: &nalgebra::Matrix6<f64>,
+    b: &nalgebra::Vector6<f64>,
+) -> Option<nalgebra::Vector6<f64>> {
+    use nalgebra::{DMatrix, DVector, Vector6};
     let a = DMatrix::from_column_slice(6, 6, a.as_slice());
     let b = DVector::from_column_slice(b.as_slice());
-    let reduced = basis.transpose() * &a * &basis;
+    let reduced = basis.transpose() * &a * basis;
     let z = reduced
         .cholesky()
         .map(|ch| -ch.solve(&(basis.transpose() * b)))?;
-    Some(Vector6::from_column_slice((&basis * z).as_slice()))
+    Some(Vector6::from_column_slice((basis * z).as_slice()))
 }
 
 /// Diagonal of the points' bounding box.
@@ -987,14 +1076,140 @@ mod tests {
         let b = Vector6::new(0.1, -0.2, 0.3, 0.4, -0.5, 0.6);
         let along = |weakest: f64| {
             let a = system([1.0, 0.5, weakest], turn, 0.1);
-            let x = held_step(&a, &a, &b, super::ICP_HOLD).unwrap();
+            let x = held_step(&a, &a, &b, super::ICP_HOLD, None).unwrap();
             Vector3::new(x[3], x[4], x[5]).dot(&weak)
         };
         assert!(along(0.015).abs() < 1e-9, "{}", along(0.015));
         assert!(along(0.05).abs() > 1.0, "{}", along(0.05));
     }
 
+    /// Point-to-plane normal equations (damped as the fit damps them) of a
+    /// cylinder of radius 0.04 about the line through `p` along `axis`,
+    /// seen from one side, with its cap; `handle`: also a fin standing out
+    /// of it, whose side faces turn with the spin. Returns the undamped and
+    /// damped systems and the pairs' centroid.
+    fn cylinder(
+        p: Vector3<f64>,
+        axis: Vector3<f64>,
+        handle: bool,
+    ) -> (Matrix6<f64>, Matrix6<f64>, Vector3<f64>) {
+        let axis = axis.normalize();
+        let u = axis.cross(&Vector3::new(0.3, 0.5, 0.7)).normalize();
+        let v = axis.cross(&u);
+        let mut pts: Vec<(Vector3<f64>, Vector3<f64>)> = Vec::new();
+        for i in 0..12 {
+            let th = -1.2 + 2.4 * f64::from(i) / 11.0;
+            let radial = u * th.cos() + v * th.sin();
+            for k in 0..6 {
+                let q = p + radial * 0.04 + axis * (0.015 * f64::from(k));
+                pts.push((q, radial));
+            }
+            pts.push((p + radial * 0.02 + axis * 0.09, axis));
+        }
+        if handle {
+            for k in 0..6 {
+                let q = p + u * (0.05 + 0.005 * f64::from(k)) + axis * 0.04;
+                pts.push((q + v * 0.004, v));
+                pts.push((q - v * 0.004, -v));
+            }
+        }
+        let c = pts.iter().map(|x| x.0).sum::<Vector3<f64>>() / pts.len() as f64;
+        let mut a = Matrix6::zeros();
+        for (q, n) in &pts {
+            let arm = (q - c).cross(n);
+            let j = Vector6::new(arm.x, arm.y, arm.z, n.x, n.y, n.z);
+            a += j * j.transpose();
+        }
+        let (turn, shift) = (
+            (a[(0, 0)] + a[(1, 1)] + a[(2, 2)]) / 3.0,
+            (a[(3, 3)] + a[(4, 4)] + a[(5, 5)]) / 3.0,
+        );
+        let mut damped = a;
+        for i in 0..6 {
+            damped[(i, i)] += super::ICP_DAMPING * if i < 3 { turn } else { shift } + 1e-12;
+        }
+        (a, damped, c)
+    }
+
+    /// How far step `x` spins about the line through `p` along `axis`, in
+    /// metres at the object's size `size`: its component along that
+    /// motion (the spin and the shift it carries the origin by), the
+    /// holdable coordinates of [`super::held_spin_step`].
+    fn spin_along(
+        x: &Vector6<f64>,
+        p: Vector3<f64>,
+        axis: Vector3<f64>,
+        c: Vector3<f64>,
+        size: f64,
+    ) -> f64 {
+        let axis = axis.normalize();
+        let shift = axis.cross(&(c - p));
+        let flat = nalgebra::Vector4::new(size, shift.x, shift.y, shift.z).normalize();
+        let coords = nalgebra::Vector4::new(
+            Vector3::new(x[0], x[1], x[2]).dot(&axis) * size,
+            x[3],
+            x[4],
+            x[5],
+        );
+        coords.dot(&flat)
+    }
+
+    /// A mug seen without its handle: the spin about its body's axis, a
+    /// line 3 cm from where the pairs' centroid is, costs nothing; held, the
+    /// fit does not spin (nor carry its origin round the axis); with its
+    /// handle in view nothing is held and the step is the plain solve.
+    #[test]
+    fn the_spin_of_a_mug_without_its_handle_is_held() {
+        let (p, axis, size) = (
+            Vector3::new(0.03, -0.02, 0.6),
+            Vector3::new(0.1, 1.0, -0.3),
+            0.12,
+        );
+        let b = Vector6::new(0.01, -0.02, 0.03, 0.04, -0.05, 0.06);
+        let spin = axis.normalize() / size;
+        let (u, a, c) = cylinder(p, axis, false);
+        let free = held_step(&u, &a, &b, super::ICP_HOLD, None).unwrap();
+        let held = held_step(&u, &a, &b, super::ICP_HOLD, Some(spin)).unwrap();
+        let (free, held) = (
+            spin_along(&free, p, axis, c, size),
+            spin_along(&held, p, axis, c, size),
+        );
+        assert!(free.abs() > 0.01, "{free}");
+        assert!(held.abs() < 1e-9, "{held}");
+        let (u, a, _) = cylinder(p, axis, true);
+        let plain = -a.cholesky().unwrap().solve(&b);
+        let held = held_step(&u, &a, &b, super::ICP_HOLD, Some(spin)).unwrap();
+        assert!(
+            (held - plain).norm() < 1e-9 * plain.norm(),
+            "{held} {plain}"
+        );
+    }
+
     proptest! {
+        /// Wherever the body's axis runs and however it leans, the held
+        /// step has no spin about it, and it solves the system within the
+        /// directions it keeps: the residual `a x + b` has no part along
+        /// the two free turns.
+        #[test]
+        fn a_held_spin_takes_no_step_about_any_axis(
+            p in prop::array::uniform3(-0.1f64..0.1),
+            axis in prop::array::uniform3(-1.0f64..1.0),
+            b in prop::array::uniform6(-1.0f64..1.0),
+        ) {
+            let axis = Vector3::from(axis);
+            prop_assume!(axis.norm() > 0.2);
+            let p = Vector3::from(p) + Vector3::new(0.0, 0.0, 0.6);
+            let size = 0.12;
+            let (u, a, c) = cylinder(p, axis, false);
+            let b = Vector6::from_column_slice(&b);
+            let held = held_step(&u, &a, &b, super::ICP_HOLD, Some(axis.normalize() / size)).unwrap();
+            prop_assert!(spin_along(&held, p, axis, c, size).abs() < 1e-9);
+            let r = a * held + b;
+            let turn = r.fixed_rows::<3>(0).into_owned();
+            let n = axis.normalize();
+            prop_assert!((turn - n * n.dot(&turn)).norm() < 1e-9 * (1.0 + b.norm()));
+        }
+
         /// Nothing held, the step is the plain solve; held, it has no
         /// shift along the held direction (the weakest one, 1e-4 of the
         /// largest) and solves the system within the rest.
@@ -1006,10 +1221,10 @@ mod tests {
         ) {
             let a = system([1.0, 0.5, 1e-4], turn, coupling);
             let b = Vector6::from_column_slice(&b);
-            let free = held_step(&a, &a, &b, 0.0).unwrap();
+            let free = held_step(&a, &a, &b, 0.0, None).unwrap();
             let plain = -a.cholesky().unwrap().solve(&b);
             prop_assert!((free - plain).norm() < 1e-9 * (1.0 + plain.norm()));
-            let held = held_step(&a, &a, &b, 1e-2).unwrap();
+            let held = held_step(&a, &a, &b, 1e-2, None).unwrap();
             let weak = Rotation3::from_euler_angles(turn[0], turn[1], turn[2]) * Vector3::z();
             let shift = Vector3::new(held[3], held[4], held[5]);
             prop_assert!(shift.dot(&weak).abs() < 1e-9, "{}", shift.dot(&weak));

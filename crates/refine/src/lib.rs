@@ -41,7 +41,8 @@
 //! each depth point against the plane of the nearest visible
 //! [`SurfaceSamples`] point facing the same way,
 //! `min Σ ((R q + t − p) · n)²` by damped Gauss-Newton, holding the
-//! shifts a seen surface barely constrains ([`PlaneStep`]).
+//! shifts, and the spin about the object's up axis, that a seen surface
+//! barely constrains ([`PlaneStep`]).
 //!
 //! Both sit behind the [`PoseRefiner`] trait ([`Refiner`] and
 //! [`ScaledIcp`]), so that the pipeline's builder takes either, or a

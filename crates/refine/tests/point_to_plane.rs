@@ -225,18 +225,27 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
         p.z -= 0.06;
     }
     let moved = |p: &Sim3| (p.translation - gt.translation).norm() + p.rotation_angle_rad(&gt);
-    let (free, _) = icp_point_to_plane(&cloud, Visibility::Facing, &gt, &target, 10).unwrap();
-    let (bounded, _) = icp_point_to_plane_within(
-        &cloud,
-        Visibility::Facing,
-        &gt,
-        &target,
-        &target_normals(&target),
-        10,
-        0.02,
-        universal6d_refine::PlaneStep::default(),
-    )
-    .unwrap();
+    // The spin about the up axis free: the plates seen face-on fix it only
+    // by their edges, and held (the default) the occluder's pull on the
+    // unbounded fit falls from 0.077 to 0.005; the reach is what is tested.
+    let mut step = universal6d_refine::PlaneStep::default();
+    step.hold_spin = false;
+    let normals = target_normals(&target);
+    let fit = |reach: f64| {
+        icp_point_to_plane_within(
+            &cloud,
+            Visibility::Facing,
+            &gt,
+            &target,
+            &normals,
+            10,
+            reach,
+            step,
+        )
+        .unwrap()
+        .0
+    };
+    let (free, bounded) = (fit(f64::INFINITY), fit(0.02));
     // Measured: 0.077 (metres plus radians) against 2e-16.
     assert!(moved(&free) > 0.01, "{}", moved(&free));
     assert!(moved(&bounded) < 1e-6, "{}", moved(&bounded));
@@ -346,4 +355,61 @@ fn a_slide_the_surface_leaves_free_stays_where_the_start_put_it() {
         "{}",
         off(&damped, &hinge)
     );
+}
+
+/// The spin hold ([`universal6d_refine::PlaneStep::hold_spin`], on by
+/// default) holds only a spin the seen surface leaves free: a camera's
+/// faces fix its spin about its up axis, so, seen from 8 directions round
+/// it, from a start turned 3 degrees about that axis the held fit turns
+/// back as the unheld one does (measured: at most 0.04 degrees off).
+/// With the spin measured at the object's size instead of at the pairs'
+/// own distance from the axis, a compact body's spin fell below the bar:
+/// seen side-on (the 7th view) the held fit stayed 2.7 degrees off, and a
+/// camera turning on the table was lost.
+#[test]
+fn a_spin_the_surface_fixes_is_not_held() {
+    use universal6d_refine::{PlaneStep, icp_point_to_plane_within, target_normals};
+    let mesh = reference_instance(&Category::Camera, 2).unwrap();
+    for k in 0..8 {
+        let yaw = f64::from(k) * std::f64::consts::FRAC_PI_4;
+        let gt = Sim3::new(
+            Rotation3::from_euler_angles(-0.4, 0.0, 0.0)
+                * Rotation3::from_euler_angles(0.0, yaw, 0.0),
+            Vector3::new(0.02, -0.01, 0.7),
+            0.12,
+        )
+        .unwrap();
+        let (target, cloud) = seen_from(&mesh, &gt);
+        let normals = target_normals(&target);
+        let up = Unit::new_normalize(gt.rotation * Vector3::y());
+        let start = Sim3 {
+            rotation: Rotation3::from_axis_angle(&up, 3f64.to_radians()) * gt.rotation,
+            ..gt
+        };
+        let fit = |step| {
+            icp_point_to_plane_within(
+                &cloud,
+                Visibility::Facing,
+                &start,
+                &target,
+                &normals,
+                10,
+                f64::INFINITY,
+                step,
+            )
+            .unwrap()
+            .0
+        };
+        let mut free = PlaneStep::default();
+        free.hold_spin = false;
+        let (held, free) = (fit(PlaneStep::default()), fit(free));
+        let deg = |p: &Sim3| p.rotation_angle_rad(&gt).to_degrees();
+        assert!(deg(&held) < 0.5, "view {k}: held {}°", deg(&held));
+        assert!(
+            (deg(&held) - deg(&free)).abs() < 0.1,
+            "view {k}: {} {}",
+            deg(&held),
+            deg(&free)
+        );
+    }
 }
