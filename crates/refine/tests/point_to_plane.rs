@@ -365,7 +365,8 @@ fn a_slide_the_surface_leaves_free_stays_where_the_start_put_it() {
 /// With the spin measured at the object's size instead of at the pairs'
 /// own distance from the axis, a compact body's spin fell below the bar:
 /// seen side-on (the 7th view) the held fit stayed 2.7 degrees off, and a
-/// camera turning on the table was lost.
+/// camera turning on the table was left behind (the tracker's tests: 23.6
+/// degrees off after 8 frames).
 #[test]
 fn a_spin_the_surface_fixes_is_not_held() {
     use universal6d_refine::{PlaneStep, icp_point_to_plane_within, target_normals};
