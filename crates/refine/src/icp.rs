@@ -631,12 +631,12 @@ pub struct PlaneStep {
     /// (`y`) axis wherever that axis runs, with the shifts: the weak
     /// directions are then those of the normal equations' block of the
     /// shifts and that spin (in metres at the pairs' RMS distance from
-    /// the axis). A mug whose
-    /// handle is out of sight is a surface of revolution about an axis
-    /// that misses its origin (the box centre, towards the handle): its
-    /// spin is free, and as it wanders the origin turns round the axis (a
-    /// benchmark mug spun 70° in 100 frames, its origin 1.9 cm off). Only
-    /// the spin about `y` is held; the other turns stay free.
+    /// the axis). A mug whose handle is out of sight is a surface of
+    /// revolution about an axis that misses its origin (the box centre,
+    /// towards the handle): its spin is free, and as it wanders the origin
+    /// turns round the axis (a benchmark mug spun 70° in 95 frames, its
+    /// origin 1.9 cm off). Only the spin about `y` is held; the other
+    /// turns stay free.
     pub hold_spin: bool,
 }
 
