@@ -897,7 +897,7 @@ pub fn icp_point_to_plane_within(
             // through their centroid: a unit moves them by a metre (RMS),
             // as a unit shift does, so that a box's spin, which its faces
             // fix, compares with its shifts as their curvatures do.
-            let spin = step.hold_spin.then(|| {
+            if step.hold_spin {
                 let axis = pose.rotation * Vector3::y();
                 let lever = (pairs
                     .iter()
@@ -905,9 +905,11 @@ pub fn icp_point_to_plane_within(
                     .sum::<f64>()
                     / pairs.len() as f64)
                     .sqrt();
-                axis / lever.max(1e-6 * size)
-            });
-            held_step(&undamped, &a, &b, step.hold_below, spin)
+                let spin = axis / lever.max(1e-6 * size);
+                held_spin_step(&undamped, &a, &b, step.hold_below, &spin)
+            } else {
+                held_step(&undamped, &a, &b, step.hold_below)
+            }
         } else {
             a.cholesky().map(|ch| -ch.solve(&b))
         };
@@ -944,20 +946,14 @@ pub fn icp_point_to_plane_within(
 /// The damped Gauss-Newton step `-a⁻¹ b` with no shift along the
 /// directions whose curvature in `undamped`'s shift block is below
 /// `hold_below` of its largest ([`PlaneStep::hold_below`]); the turn stays
-/// free. With `spin` (a turn: the object's up axis over a lever), the
-/// block is that of the shifts and this spin, and the other turns stay
-/// free ([`PlaneStep::hold_spin`]). `None` when the system is singular.
+/// free. `None` when the system is singular.
 fn held_step(
     undamped: &nalgebra::Matrix6<f64>,
     a: &nalgebra::Matrix6<f64>,
     b: &nalgebra::Vector6<f64>,
     hold_below: f64,
-    spin: Option<nalgebra::Vector3<f64>>,
 ) -> Option<nalgebra::Vector6<f64>> {
     use nalgebra::{DMatrix, Matrix3};
-    if let Some(spin) = spin {
-        return held_spin_step(undamped, a, b, hold_below, &spin);
-    }
     let shift: Matrix3<f64> = undamped.fixed_view::<3, 3>(3, 3).into_owned();
     let eig = shift.symmetric_eigen();
     let largest = eig.eigenvalues.max();
@@ -973,7 +969,11 @@ fn held_step(
     solve_within(&basis, a, b)
 }
 
-/// [`held_step`] with the spin `spin` held with the shifts.
+/// [`held_step`] with the spin `spin` (a turn: the object's up axis over
+/// a lever) held with the shifts: the weak directions are those of the
+/// block of the shifts and this spin, and the two turns orthogonal to it
+/// stay free ([`PlaneStep::hold_spin`]). `None` when the system is
+/// singular.
 fn held_spin_step(
     undamped: &nalgebra::Matrix6<f64>,
     a: &nalgebra::Matrix6<f64>,
@@ -1047,7 +1047,7 @@ fn samples_diagonal(points: &[Point3<f64>]) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::held_step;
+    use super::{held_spin_step, held_step};
     use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
     use proptest::prelude::*;
 
@@ -1076,7 +1076,7 @@ mod tests {
         let b = Vector6::new(0.1, -0.2, 0.3, 0.4, -0.5, 0.6);
         let along = |weakest: f64| {
             let a = system([1.0, 0.5, weakest], turn, 0.1);
-            let x = held_step(&a, &a, &b, super::ICP_HOLD, None).unwrap();
+            let x = held_step(&a, &a, &b, super::ICP_HOLD).unwrap();
             Vector3::new(x[3], x[4], x[5]).dot(&weak)
         };
         assert!(along(0.015).abs() < 1e-9, "{}", along(0.015));
@@ -1168,8 +1168,8 @@ mod tests {
         let b = Vector6::new(0.01, -0.02, 0.03, 0.04, -0.05, 0.06);
         let spin = axis.normalize() / size;
         let (u, a, c) = cylinder(p, axis, false);
-        let free = held_step(&u, &a, &b, super::ICP_HOLD, None).unwrap();
-        let held = held_step(&u, &a, &b, super::ICP_HOLD, Some(spin)).unwrap();
+        let free = held_step(&u, &a, &b, super::ICP_HOLD).unwrap();
+        let held = held_spin_step(&u, &a, &b, super::ICP_HOLD, &spin).unwrap();
         let (free, held) = (
             spin_along(&free, p, axis, c, size),
             spin_along(&held, p, axis, c, size),
@@ -1178,7 +1178,7 @@ mod tests {
         assert!(held.abs() < 1e-9, "{held}");
         let (u, a, _) = cylinder(p, axis, true);
         let plain = -a.cholesky().unwrap().solve(&b);
-        let held = held_step(&u, &a, &b, super::ICP_HOLD, Some(spin)).unwrap();
+        let held = held_spin_step(&u, &a, &b, super::ICP_HOLD, &spin).unwrap();
         assert!(
             (held - plain).norm() < 1e-9 * plain.norm(),
             "{held} {plain}"
@@ -1202,7 +1202,7 @@ mod tests {
             let size = 0.12;
             let (u, a, c) = cylinder(p, axis, false);
             let b = Vector6::from_column_slice(&b);
-            let held = held_step(&u, &a, &b, super::ICP_HOLD, Some(axis.normalize() / size)).unwrap();
+            let held = held_spin_step(&u, &a, &b, super::ICP_HOLD, &(axis.normalize() / size)).unwrap();
             prop_assert!(spin_along(&held, p, axis, c, size).abs() < 1e-9);
             let r = a * held + b;
             let turn = r.fixed_rows::<3>(0).into_owned();
@@ -1221,10 +1221,10 @@ mod tests {
         ) {
             let a = system([1.0, 0.5, 1e-4], turn, coupling);
             let b = Vector6::from_column_slice(&b);
-            let free = held_step(&a, &a, &b, 0.0, None).unwrap();
+            let free = held_step(&a, &a, &b, 0.0).unwrap();
             let plain = -a.cholesky().unwrap().solve(&b);
             prop_assert!((free - plain).norm() < 1e-9 * (1.0 + plain.norm()));
-            let held = held_step(&a, &a, &b, 1e-2, None).unwrap();
+            let held = held_step(&a, &a, &b, 1e-2).unwrap();
             let weak = Rotation3::from_euler_angles(turn[0], turn[1], turn[2]) * Vector3::z();
             let shift = Vector3::new(held[3], held[4], held[5]);
             prop_assert!(shift.dot(&weak).abs() < 1e-9, "{}", shift.dot(&weak));

@@ -208,6 +208,31 @@ fn laptop_at(distance: f64, scale: f64) -> (Mesh, Sim3) {
     (mesh, gt)
 }
 
+/// The tracker's fit against the seen surface `cloud` (as
+/// [`Visibility::Facing`]) from `start`, 10 rounds with pairs at most
+/// `reach` apart, stepping by `step`: the fitted pose.
+fn fit_seen(
+    cloud: &SurfaceSamples,
+    start: &Sim3,
+    target: &RefineTarget,
+    reach: f64,
+    step: universal6d_refine::PlaneStep,
+) -> Sim3 {
+    use universal6d_refine::{icp_point_to_plane_within, target_normals};
+    icp_point_to_plane_within(
+        cloud,
+        Visibility::Facing,
+        start,
+        target,
+        &target_normals(target),
+        10,
+        reach,
+        step,
+    )
+    .unwrap()
+    .0
+}
+
 /// A reach bounds the pairs: a quarter of a large surface's target points
 /// 6 cm in front of it (an occluder) pull the unbounded fit, whose first
 /// rounds keep pairs up to 5 % of the size (7.5 cm here) apart, and not
@@ -215,7 +240,6 @@ fn laptop_at(distance: f64, scale: f64) -> (Mesh, Sim3) {
 /// surface stay within reach of it: the reach does not help there.)
 #[test]
 fn pairs_beyond_the_reach_do_not_pull_the_fit() {
-    use universal6d_refine::{icp_point_to_plane_within, target_normals};
     // A surface the size of a table top, 2.5 m away.
     let (mesh, gt) = laptop_at(2.5, 1.5);
     let (first, cloud) = seen_from(&mesh, &gt);
@@ -230,21 +254,7 @@ fn pairs_beyond_the_reach_do_not_pull_the_fit() {
     // unbounded fit falls from 0.077 to 0.005; the reach is what is tested.
     let mut step = universal6d_refine::PlaneStep::default();
     step.hold_spin = false;
-    let normals = target_normals(&target);
-    let fit = |reach: f64| {
-        icp_point_to_plane_within(
-            &cloud,
-            Visibility::Facing,
-            &gt,
-            &target,
-            &normals,
-            10,
-            reach,
-            step,
-        )
-        .unwrap()
-        .0
-    };
+    let fit = |reach: f64| fit_seen(&cloud, &gt, &target, reach, step);
     let (free, bounded) = (fit(f64::INFINITY), fit(0.02));
     // Measured: 0.077 (metres plus radians) against 2e-16.
     assert!(moved(&free) > 0.01, "{}", moved(&free));
@@ -316,29 +326,15 @@ fn the_reference_beside_a_seen_strip_fixes_the_slide_along_it() {
 /// slide by millimetres.
 #[test]
 fn a_slide_the_surface_leaves_free_stays_where_the_start_put_it() {
-    use universal6d_refine::{PlaneStep, icp_point_to_plane_within, target_normals};
+    use universal6d_refine::PlaneStep;
     let (mesh, gt, cloud) = seen_strip();
     let target = target_of(&mesh, &gt);
-    let normals = target_normals(&target);
     let (hinge, up) = (gt.rotation * Vector3::z(), gt.rotation * Vector3::y());
     let start = Sim3 {
         translation: gt.translation + hinge * 0.01 + up * 0.005,
         ..gt
     };
-    let fit = |step| {
-        icp_point_to_plane_within(
-            &cloud,
-            Visibility::Facing,
-            &start,
-            &target,
-            &normals,
-            10,
-            f64::INFINITY,
-            step,
-        )
-        .unwrap()
-        .0
-    };
+    let fit = |step| fit_seen(&cloud, &start, &target, f64::INFINITY, step);
     let off = |p: &Sim3, axis: &Vector3<f64>| (p.translation - gt.translation).dot(axis);
     let held = fit(PlaneStep::default());
     let damped = fit(PlaneStep::damped(universal6d_refine::ICP_DAMPING));
@@ -369,7 +365,7 @@ fn a_slide_the_surface_leaves_free_stays_where_the_start_put_it() {
 /// degrees off after 8 frames).
 #[test]
 fn a_spin_the_surface_fixes_is_not_held() {
-    use universal6d_refine::{PlaneStep, icp_point_to_plane_within, target_normals};
+    use universal6d_refine::PlaneStep;
     let mesh = reference_instance(&Category::Camera, 2).unwrap();
     for k in 0..8 {
         let yaw = f64::from(k) * std::f64::consts::FRAC_PI_4;
@@ -381,26 +377,12 @@ fn a_spin_the_surface_fixes_is_not_held() {
         )
         .unwrap();
         let (target, cloud) = seen_from(&mesh, &gt);
-        let normals = target_normals(&target);
         let up = Unit::new_normalize(gt.rotation * Vector3::y());
         let start = Sim3 {
             rotation: Rotation3::from_axis_angle(&up, 3f64.to_radians()) * gt.rotation,
             ..gt
         };
-        let fit = |step| {
-            icp_point_to_plane_within(
-                &cloud,
-                Visibility::Facing,
-                &start,
-                &target,
-                &normals,
-                10,
-                f64::INFINITY,
-                step,
-            )
-            .unwrap()
-            .0
-        };
+        let fit = |step| fit_seen(&cloud, &start, &target, f64::INFINITY, step);
         let mut free = PlaneStep::default();
         free.hold_spin = false;
         let (held, free) = (fit(PlaneStep::default()), fit(free));
