@@ -48,7 +48,10 @@ pub struct TrackerConfig {
     /// estimated from scratch.
     pub min_agreement: f64,
     /// Below this share of the rendered silhouette seen (agreeing), the
-    /// object is hidden: the pose is kept, not re-estimated.
+    /// object is hidden: the pose is kept, not re-estimated; unless the
+    /// prediction the fit started from showed at least this share, and
+    /// more than twice what the fit's pose shows: the fit then slid the
+    /// object out of sight, and it is estimated again.
     pub min_visible: f64,
     /// With a mask: below this IoU between it and the visible silhouette
     /// at the fitted pose, the object is lost.
@@ -349,6 +352,27 @@ const REFERENCE_WEIGHT: f64 = 0.0;
 /// Frames a lost track coasts before it tries a full estimate again after
 /// a failed one (each costs about 8 forwards).
 const RETRY_FRAMES: usize = 10;
+
+/// A fit whose pose shows less than this share of what its start showed
+/// (and less than [`TrackerConfig::min_visible`]) slid the object out of
+/// sight: see [`slid`]. Without it, the rule also fired where an occluder
+/// was coming over an object and the share in view fell only a little
+/// during the fit (a development bottle, 17 % → 14 %, measured beside a
+/// change not kept), and the object was estimated again in vain.
+const SLID_SHARE: f64 = 0.5;
+
+/// Whether a fit slid an object out of sight: its start (the prediction)
+/// shows `before` of the object's silhouette, at least `min_visible`, and
+/// the fitted pose less than `min_visible` and less than [`SLID_SHARE`] of
+/// `before`. The fit has then pushed the object behind a nearer surface,
+/// where nothing contradicts it, and called it hidden; but the object was
+/// in view where the fit started, so the fit lost it. On a benchmark
+/// bottle that came out from behind an occluder tilted 9.6 degrees (its
+/// prediction showed 38 % of it, the fit took it to 8 %), the track was
+/// called hidden, the tilted pose kept, for the 17 frames left.
+fn slid(before: f64, after: f64, min_visible: f64) -> bool {
+    before >= min_visible && after < min_visible.min(SLID_SHARE * before)
+}
 
 /// A fit of one frame: the pose and the depth points it was fitted to.
 struct Fitted {
@@ -1058,7 +1082,10 @@ impl Tracker {
         // passing in front of it can drag the fit off; and after a failed
         // re-initialisation, for RETRY_FRAMES frames.
         let (agree_before, visible_before, _) = self.check(&shape, frame, &predicted)?;
-        let hidden = !lost || (mask.is_none() && agree_before >= cfg.min_agreement);
+        // A fit that slid an object in view at its prediction out of sight
+        // lost it ([`slid`]).
+        let slid_away = fitted.is_some() && !lost && slid(visible_before, visible, cfg.min_visible);
+        let hidden = !slid_away && (!lost || (mask.is_none() && agree_before >= cfg.min_agreement));
         // Coasting, the motion fades (halves each frame): a prediction
         // extrapolated for many frames runs away.
         self.velocity = halved(&self.velocity);
@@ -1402,7 +1429,7 @@ mod tests {
 
     use universal6d_core::{DepthImage, Intrinsics, Mask, RgbImage, RgbdFrame};
 
-    use super::{Look, Looks, apart, depth_verdict, off_support};
+    use super::{Look, Looks, apart, depth_verdict, off_support, slid};
 
     fn about_y(deg: f64) -> Rotation3<f64> {
         Rotation3::from_axis_angle(&Vector3::y_axis(), deg.to_radians())
@@ -1486,6 +1513,19 @@ mod tests {
         let down = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
         assert!((apart(true, &Rotation3::identity(), &down) - 180.0).abs() < 1e-9);
         assert!(looks().decide(Look::Second, down, true, up));
+    }
+
+    #[test]
+    fn a_fit_that_hides_what_its_start_showed_slid_the_object_out_of_sight() {
+        // The benchmark bottle: seen at 38 % where the fit started, 8 %
+        // where it ended.
+        assert!(slid(0.38, 0.08, 0.15));
+        // Barely in view at the start and a little less after: the
+        // occluder is coming over it, nothing slid.
+        assert!(!slid(0.17, 0.14, 0.15));
+        assert!(!slid(0.10, 0.0, 0.15));
+        // Still in view after the fit.
+        assert!(!slid(0.9, 0.2, 0.15));
     }
 
     #[test]
