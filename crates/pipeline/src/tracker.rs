@@ -1083,8 +1083,9 @@ impl Tracker {
         // re-initialisation, for RETRY_FRAMES frames.
         let (agree_before, visible_before, _) = self.check(&shape, frame, &predicted)?;
         // A fit that slid an object in view at its prediction out of sight
-        // lost it ([`slid`]).
-        let slid_away = fitted.is_some() && !lost && slid(visible_before, visible, cfg.min_visible);
+        // lost it ([`slid`]). Without a fit the pose is the prediction, and
+        // nothing slid.
+        let slid_away = !lost && slid(visible_before, visible, cfg.min_visible);
         let hidden = !slid_away && (!lost || (mask.is_none() && agree_before >= cfg.min_agreement));
         // Coasting, the motion fades (halves each frame): a prediction
         // extrapolated for many frames runs away.
