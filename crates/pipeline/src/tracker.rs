@@ -51,7 +51,11 @@ pub struct TrackerConfig {
     /// object is hidden: the pose is kept, not re-estimated; unless the
     /// prediction the fit started from showed at least this share, and
     /// more than twice what the fit's pose shows: the fit then slid the
-    /// object out of sight, and it is estimated again.
+    /// object out of sight, and it is estimated again. Without a mask, a
+    /// prediction that shows less than this share while the depth
+    /// contradicts less than this share of it is covered by nearer
+    /// surfaces: it stands (hidden), whatever its agreement, which then
+    /// rests on a few pixels.
     pub min_visible: f64,
     /// With a mask: below this IoU between it and the visible silhouette
     /// at the fitted pose, the object is lost.
@@ -372,6 +376,22 @@ const SLID_SHARE: f64 = 0.5;
 /// called hidden, the tilted pose kept, for the 17 frames left.
 fn slid(before: f64, after: f64, min_visible: f64) -> bool {
     before >= min_visible && after < min_visible.min(SLID_SHARE * before)
+}
+
+/// Whether nearer surfaces cover the prediction, which shows `visible` of
+/// its silhouette while the depth contradicts `contradicted` of it: both
+/// less than `min_visible`. Its agreement (the agreeing share of the pixels
+/// that agree or are contradicted) then rests on a few pixels round the
+/// occluder's edge, and says nothing: a benchmark camera behind a passing
+/// occluder had 1 agreeing and 69 contradicted of its 4690 rendered pixels
+/// (agreement 0.014), was called lost, and was estimated again on the 443
+/// pixels of the region near its depth, mostly the occluder: 12 cm off,
+/// and tracked there to the end (33° off); covered, it coasts 2 frames
+/// and is found again (3.8° off at the end). An object gone from where it
+/// was predicted leaves its silhouette on the surface behind, which
+/// contradicts it.
+fn covered(visible: f64, contradicted: f64, min_visible: f64) -> bool {
+    visible < min_visible && contradicted < min_visible
 }
 
 /// A fit of one frame: the pose and the depth points it was fitted to.
@@ -1081,12 +1101,17 @@ impl Tracker {
         // it, or agrees), the object is hidden, not gone — an occluder
         // passing in front of it can drag the fit off; and after a failed
         // re-initialisation, for RETRY_FRAMES frames.
-        let (agree_before, visible_before, _) = self.check(&shape, frame, &predicted)?;
+        let (agree_before, visible_before, contradicted_before, _) =
+            self.check_all(&shape, frame, &predicted)?;
         // A fit that slid an object in view at its prediction out of sight
         // lost it ([`slid`]). Without a fit the pose is the prediction, and
         // nothing slid.
         let slid_away = !lost && slid(visible_before, visible, cfg.min_visible);
-        let hidden = !slid_away && (!lost || (mask.is_none() && agree_before >= cfg.min_agreement));
+        // Without a mask, a prediction that agrees, or that nearer surfaces
+        // cover ([`covered`]), stands.
+        let stands = agree_before >= cfg.min_agreement
+            || covered(visible_before, contradicted_before, cfg.min_visible);
+        let hidden = !slid_away && (!lost || (mask.is_none() && stands));
         // Coasting, the motion fades (halves each frame): a prediction
         // extrapolated for many frames runs away.
         self.velocity = halved(&self.velocity);
@@ -1408,6 +1433,18 @@ impl Tracker {
         frame: &RgbdFrame,
         pose: &Sim3,
     ) -> Result<(f64, f64, Mask), PipelineError> {
+        let (agreement, visible, _, seen) = self.check_all(shape, frame, pose)?;
+        Ok((agreement, visible, seen))
+    }
+
+    /// [`Tracker::check`], and the share of the silhouette the depth
+    /// contradicts (the observed surface behind it).
+    fn check_all(
+        &self,
+        shape: &Shape,
+        frame: &RgbdFrame,
+        pose: &Sim3,
+    ) -> Result<(f64, f64, f64, Mask), PipelineError> {
         let k = frame.intrinsics();
         let r = self.estimator.renderer.render(&shape.mesh, pose, k)?;
         let tol = self.config.depth_tolerance_m;
@@ -1419,6 +1456,7 @@ impl Tracker {
         Ok((
             share(agree, agree + contra, 1.0),
             share(agree, all, 0.0),
+            share(contra, all, 0.0),
             seen,
         ))
     }
@@ -1430,7 +1468,7 @@ mod tests {
 
     use universal6d_core::{DepthImage, Intrinsics, Mask, RgbImage, RgbdFrame};
 
-    use super::{Look, Looks, apart, depth_verdict, off_support, slid};
+    use super::{Look, Looks, apart, covered, depth_verdict, off_support, slid};
 
     fn about_y(deg: f64) -> Rotation3<f64> {
         Rotation3::from_axis_angle(&Vector3::y_axis(), deg.to_radians())
@@ -1527,6 +1565,18 @@ mod tests {
         assert!(!slid(0.10, 0.0, 0.15));
         // Still in view after the fit.
         assert!(!slid(0.9, 0.2, 0.15));
+    }
+
+    #[test]
+    fn a_prediction_behind_nearer_surfaces_is_covered_not_lost() {
+        // The benchmark camera behind the occluder: nothing of it in view,
+        // 69 of its 4690 pixels contradicted.
+        assert!(covered(0.0, 69.0 / 4690.0, 0.15));
+        // In view (a fifth of it agrees): its agreement is worth reading.
+        assert!(!covered(0.2, 0.01, 0.15));
+        // Gone: the table behind it shows through half its silhouette.
+        assert!(!covered(0.02, 0.5, 0.15));
+        assert!(!covered(0.0, 0.15, 0.15));
     }
 
     #[test]
