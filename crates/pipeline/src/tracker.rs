@@ -394,6 +394,19 @@ fn covered(visible: f64, contradicted: f64, min_visible: f64) -> bool {
     visible < min_visible && contradicted < min_visible
 }
 
+/// A pose against the depth of a frame ([`Tracker::check`]).
+struct DepthCheck {
+    /// The agreeing share of the rendered pixels that agree or are
+    /// contradicted (1 with none of either).
+    agreement: f64,
+    /// The agreeing share of all rendered pixels.
+    visible: f64,
+    /// The contradicted share of all rendered pixels.
+    contradicted: f64,
+    /// The silhouette's pixels not hidden by a nearer surface.
+    seen: Mask,
+}
+
 /// A fit of one frame: the pose and the depth points it was fitted to.
 struct Fitted {
     pose: Sim3,
@@ -948,7 +961,12 @@ impl Tracker {
             scale: shape.scale,
             ..est.pose
         };
-        let (agreement, visible, seen) = self.check(&shape, frame, &pose)?;
+        let DepthCheck {
+            agreement,
+            visible,
+            seen,
+            ..
+        } = self.check(&shape, frame, &pose)?;
         Ok(Estimated {
             est,
             estimate_ms,
@@ -1037,7 +1055,12 @@ impl Tracker {
         };
         let fitted = self.fit(frame, &region, &shape, &predicted)?;
         let pose = fitted.as_ref().map_or(predicted, |f| f.pose);
-        let (agree, visible, seen) = self.check(&shape, frame, &pose)?;
+        let DepthCheck {
+            agreement: agree,
+            visible,
+            contradicted,
+            seen,
+        } = self.check(&shape, frame, &pose)?;
         let mask_iou = match mask {
             Some(m) => seen.iou(m)?,
             None => 1.0,
@@ -1101,8 +1124,13 @@ impl Tracker {
         // it, or agrees), the object is hidden, not gone — an occluder
         // passing in front of it can drag the fit off; and after a failed
         // re-initialisation, for RETRY_FRAMES frames.
-        let (agree_before, visible_before, contradicted_before, _) =
-            self.check_all(&shape, frame, &predicted)?;
+        // Without a fit the pose is the prediction, already checked.
+        let (agree_before, visible_before, contradicted_before) = if fitted.is_some() {
+            let c = self.check(&shape, frame, &predicted)?;
+            (c.agreement, c.visible, c.contradicted)
+        } else {
+            (agree, visible, contradicted)
+        };
         // A fit that slid an object in view at its prediction out of sight
         // lost it ([`slid`]). Without a fit the pose is the prediction, and
         // nothing slid.
@@ -1425,26 +1453,13 @@ impl Tracker {
         (agree + contra >= MIN_SEEN_CHECK).then(|| agree as f64 / (agree + contra) as f64)
     }
 
-    /// The pose against the depth: agreement, visible share, and the
-    /// silhouette's pixels not hidden by a nearer surface (in the frame).
+    /// The pose against the depth ([`DepthCheck`]).
     fn check(
         &self,
         shape: &Shape,
         frame: &RgbdFrame,
         pose: &Sim3,
-    ) -> Result<(f64, f64, Mask), PipelineError> {
-        let (agreement, visible, _, seen) = self.check_all(shape, frame, pose)?;
-        Ok((agreement, visible, seen))
-    }
-
-    /// [`Tracker::check`], and the share of the silhouette the depth
-    /// contradicts (the observed surface behind it).
-    fn check_all(
-        &self,
-        shape: &Shape,
-        frame: &RgbdFrame,
-        pose: &Sim3,
-    ) -> Result<(f64, f64, f64, Mask), PipelineError> {
+    ) -> Result<DepthCheck, PipelineError> {
         let k = frame.intrinsics();
         let r = self.estimator.renderer.render(&shape.mesh, pose, k)?;
         let tol = self.config.depth_tolerance_m;
@@ -1453,12 +1468,12 @@ impl Tracker {
         let seen = not_hidden(&r.depth, frame.depth(), tol);
         // Nothing to compare (all hidden or without depth) contradicts nothing.
         let share = |a: usize, b: usize, none| if b == 0 { none } else { a as f64 / b as f64 };
-        Ok((
-            share(agree, agree + contra, 1.0),
-            share(agree, all, 0.0),
-            share(contra, all, 0.0),
+        Ok(DepthCheck {
+            agreement: share(agree, agree + contra, 1.0),
+            visible: share(agree, all, 0.0),
+            contradicted: share(contra, all, 0.0),
             seen,
-        ))
+        })
     }
 }
 
